@@ -1,0 +1,324 @@
+"""The values that pass between CLIMB's components.
+
+Every value here is an immutable ``attrs`` class: components hand each other these,
+never loose dicts, so a plugin author can read from the type what a hook or a
+contract method receives and returns.
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import Any, Mapping
+
+import attrs
+
+
+def _tuple(value: Any) -> tuple:
+    return tuple(value)
+
+
+def _frozen_mapping(value: Any) -> Mapping[str, Any]:
+    # Mappings are copied on construction so a caller's later edits cannot leak in.
+    return dict(value or {})
+
+
+# --------------------------------------------------------------------------- plans
+
+
+@attrs.frozen
+class GroundAction:
+    """One action of a plan: a skill name applied to object names, e.g. ``stack(b1, b2)``."""
+
+    name: str
+    args: tuple[str, ...] = attrs.field(default=(), converter=_tuple)
+
+    def __str__(self) -> str:
+        return f"({' '.join((self.name, *self.args))})"
+
+    @classmethod
+    def parse(cls, text: str) -> "GroundAction":
+        """Read ``(stack b1 b2)``, ``stack(b1, b2)`` or ``stack b1 b2`` into a ground action."""
+        cleaned = text.strip().strip("()").replace("(", " ").replace(")", " ").replace(",", " ")
+        parts = cleaned.split()
+        if not parts:
+            raise ValueError(f"cannot read an action from {text!r}: it is empty")
+        return cls(parts[0].lower(), tuple(p.lower() for p in parts[1:]))
+
+
+@attrs.frozen
+class Plan:
+    """A sequential plan: ground actions in execution order."""
+
+    actions: tuple[GroundAction, ...] = attrs.field(default=(), converter=_tuple)
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    def __iter__(self):
+        return iter(self.actions)
+
+    def __str__(self) -> str:
+        return "\n".join(str(a) for a in self.actions)
+
+
+class PlanStatus(str, enum.Enum):
+    """What a planner concluded."""
+
+    SOLVED = "solved"
+    UNSOLVABLE = "unsolvable"  # the planner proved no plan exists
+    TIMEOUT = "timeout"
+    UNSUPPORTED = "unsupported"  # the domain uses a requirement the planner lacks
+    ERROR = "error"  # the planner failed: bad input or an internal fault
+
+
+@attrs.frozen
+class PlannerResult:
+    """The answer of ``Planner.solve``."""
+
+    status: PlanStatus
+    plan: Plan | None = None
+    time_s: float = 0.0
+    planner: str = ""
+    message: str = ""  # why, when status is not SOLVED
+
+    @property
+    def solved(self) -> bool:
+        return self.status is PlanStatus.SOLVED
+
+
+@attrs.frozen
+class ValidationResult:
+    """The answer of ``Validator.validate``.
+
+    ``failing_step`` is the 0-based index of the first action that was not applicable,
+    or ``None`` when every action applied (the plan may still miss the goal).
+    """
+
+    valid: bool
+    failing_step: int | None = None
+    reason: str = ""
+    validator: str = ""
+
+
+# --------------------------------------------------------------------------- tasks
+
+
+@attrs.frozen
+class TaskObject:
+    """An object of a task, with its PDDL type when the world knows one."""
+
+    name: str
+    type: str = "object"
+
+
+@attrs.frozen
+class Task:
+    """One task of a suite: the text the language model reads, and the ground truth.
+
+    ``problem_pddl`` is the ground-truth problem where one exists (logical worlds);
+    ``initial_state`` and ``goal`` carry a world's own description of the scene and
+    the goal (a seed, poses, a goal checker's parameters) for worlds without PDDL.
+    """
+
+    id: str
+    text: str
+    suite: str = ""
+    problem_pddl: str | None = None
+    initial_state: Mapping[str, Any] = attrs.field(factory=dict, converter=_frozen_mapping)
+    goal: Mapping[str, Any] = attrs.field(factory=dict, converter=_frozen_mapping)
+    seed: int = 0
+
+
+# --------------------------------------------------------------------------- skills
+
+
+@attrs.frozen
+class SkillParameter:
+    """A skill's parameter: its name and, where known, the PDDL type it takes."""
+
+    name: str
+    type: str = "object"
+
+
+@attrs.frozen
+class Skill:
+    """A robot skill as the language model reads it: a Python signature and a docstring."""
+
+    name: str
+    parameters: tuple[SkillParameter, ...] = attrs.field(default=(), converter=_tuple)
+    docstring: str = ""
+
+    @property
+    def arity(self) -> int:
+        return len(self.parameters)
+
+    @property
+    def signature(self) -> str:
+        """The skill as Python source: ``def stack(ob, underob):`` and its docstring."""
+        params = ", ".join(p.name for p in self.parameters)
+        doc = self.docstring.strip().replace('"""', "'''")
+        return f'def {self.name}({params}):\n    """{doc}"""'
+
+
+# --------------------------------------------------------------------------- acting
+
+
+@attrs.frozen
+class CameraImage:
+    """One camera frame with what is needed to read geometry from it.
+
+    ``intrinsics`` is the 3x3 camera matrix (row-major nested tuples), ``extrinsics``
+    the 4x4 camera-to-world transform; ``pixels`` is an HxWx3 uint8 array.
+    """
+
+    name: str
+    pixels: Any
+    intrinsics: tuple[tuple[float, ...], ...]
+    extrinsics: tuple[tuple[float, ...], ...]
+    distortion: tuple[float, ...] = ()
+
+
+@attrs.frozen
+class Observation:
+    """What an environment shows after reset or an action.
+
+    ``state`` is the continuous state (poses, sizes, gripper) where the world has one;
+    ``atoms`` is the ground-truth logical state as PDDL atoms, e.g. ``"(on b1 b2)"``,
+    where the world is logical; ``images`` are camera frames for perception.
+    """
+
+    state: Mapping[str, Any] = attrs.field(factory=dict, converter=_frozen_mapping)
+    atoms: frozenset[str] = attrs.field(factory=frozenset, converter=frozenset)
+    images: tuple[CameraImage, ...] = attrs.field(default=(), converter=_tuple)
+
+
+@attrs.frozen
+class ExecutionOutcome:
+    """The result of ``Environment.execute``: success, or a failure message a person and
+    the language model can read (which step, which action, which conditions failed)."""
+
+    ok: bool
+    message: str = ""
+    unsatisfied: tuple[str, ...] = attrs.field(default=(), converter=_tuple)
+
+
+# --------------------------------------------------------------------------- language models
+
+
+@attrs.frozen
+class Message:
+    """A chat message."""
+
+    role: str  # "system" | "user" | "assistant"
+    content: str
+
+
+@attrs.frozen
+class LLMRequest:
+    """A chat completion request. ``module`` names the CLIMB module asking (for logs)."""
+
+    messages: tuple[Message, ...] = attrs.field(converter=_tuple)
+    temperature: float | None = None
+    max_tokens: int | None = None
+    module: str = ""
+
+    def key(self) -> str:
+        """A stable digest of what determines the reply (messages and sampling settings)."""
+        import hashlib
+        import json
+
+        payload = json.dumps(
+            {
+                "messages": [[m.role, m.content] for m in self.messages],
+                "temperature": self.temperature,
+                "max_tokens": self.max_tokens,
+            },
+            sort_keys=True,
+        )
+        return hashlib.sha256(payload.encode()).hexdigest()[:24]
+
+
+@attrs.frozen
+class TokenUsage:
+    """Tokens a completion used."""
+
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
+
+    @property
+    def total_tokens(self) -> int:
+        return self.prompt_tokens + self.completion_tokens
+
+    def __add__(self, other: "TokenUsage") -> "TokenUsage":
+        return TokenUsage(
+            self.prompt_tokens + other.prompt_tokens,
+            self.completion_tokens + other.completion_tokens,
+        )
+
+
+@attrs.frozen
+class LLMResponse:
+    """A chat completion: the reply text, token usage, and who answered.
+
+    ``scripted`` is true when the reply was written by a person as a fixture rather
+    than produced by a language model; reports label such replies.
+    """
+
+    text: str
+    usage: TokenUsage = TokenUsage()
+    model: str = ""
+    backend: str = ""
+    scripted: bool = False
+    time_s: float = 0.0
+
+
+# --------------------------------------------------------------------------- runs
+
+
+@attrs.frozen
+class RunContext:
+    """The run observers see: its name and the directory its logs go to."""
+
+    name: str
+    run_dir: str
+    method: str
+    task_count: int = 0
+
+
+@attrs.frozen
+class Discrepancy:
+    """Where the world model was wrong: after ``step`` the world differed from what the
+    model predicted (``expected`` holds in the model, ``observed`` in the world), or the
+    environment reported a failure."""
+
+    step: int
+    action: GroundAction
+    message: str
+    missing: tuple[str, ...] = attrs.field(default=(), converter=_tuple)  # expected, not observed
+    unexpected: tuple[str, ...] = attrs.field(default=(), converter=_tuple)  # observed, not expected
+
+
+@attrs.frozen
+class StepRecord:
+    """One executed action of a rollout and what came of it."""
+
+    step: int
+    action: GroundAction
+    outcome: ExecutionOutcome
+
+
+@attrs.frozen
+class TaskResult:
+    """How one task ended."""
+
+    task_id: str
+    success: bool
+    method: str
+    rollouts: int = 0
+    steps: tuple[StepRecord, ...] = attrs.field(default=(), converter=_tuple)
+    plan: Plan | None = None
+    reason: str = ""  # why it ended, success or not
+    llm_calls: int = 0
+    usage: TokenUsage = TokenUsage()
+    time_s: float = 0.0
+    timings: Mapping[str, float] = attrs.field(factory=dict, converter=_frozen_mapping)

@@ -1,0 +1,1 @@
+"""Fast Downward for CLIMB, reached through unified-planning (``up-fast-downward``)."""

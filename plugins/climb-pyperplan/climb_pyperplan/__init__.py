@@ -1,0 +1,1 @@
+"""pyperplan for CLIMB, reached through unified-planning (``up-pyperplan``)."""
