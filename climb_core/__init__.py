@@ -17,9 +17,9 @@ __all__ = ["hookimpl", "compose", "load_spec", "System"]
 def __getattr__(name: str):
     # compose and the spec pull in YAML and the loop; keep `import climb_core` light.
     if name in ("compose", "System"):
-        from climb_core import compose as _compose
+        from climb_core import system
 
-        return getattr(_compose, name)
+        return getattr(system, name)
     if name == "load_spec":
         from climb_core.spec import load_spec
 

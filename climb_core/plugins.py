@@ -128,7 +128,7 @@ class PluginHost:
         host = cls()
         if builtins:
             for module_name in BUILTIN_MODULES:
-                host._add(module_name, importlib.import_module(module_name), "climb-core", _core_version())
+                host._add("climb-core" if module_name == BUILTIN_MODULES[0] else module_name, importlib.import_module(module_name), "climb-core", _core_version())
         if entry_points is None:
             entry_points = importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)
         for ep in entry_points:

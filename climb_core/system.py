@@ -1,0 +1,286 @@
+"""Compose: build a system of components from a spec, and run it on the spec's tasks.
+
+``climb_core.compose(spec)`` is what ``climb-cli compose`` calls; people embedding CLIMB
+in their own planners call it the same way and then use the components, or
+:meth:`System.run`, from Python.
+"""
+
+from __future__ import annotations
+
+import datetime
+import importlib
+import inspect
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import attrs
+
+from climb_core.contracts import check_contract
+from climb_core.errors import ClimbError, ContractError, PDDLError, SpecError, UnknownComponentError
+from climb_core.plugins import PluginHost, did_you_mean, get_host
+from climb_core.spec import ComponentSpec, Spec, check_value, load_spec
+from climb_core.types import RunContext, Task, TaskResult
+
+#: Settings whose relative paths are read relative to the spec file's folder.
+_PATH_SETTINGS = ("path", "cassette", "calibration", "file", "folder")
+
+
+def _is_path_setting(key: str) -> bool:
+    return key in _PATH_SETTINGS or key.endswith(("_path", "_file", "_dir"))
+
+
+def _resolve_factory(host: PluginHost, cspec: ComponentSpec) -> tuple[Callable[..., Any], str]:
+    if ":" in cspec.backend:
+        module_name, _, attr = cspec.backend.partition(":")
+        try:
+            module = importlib.import_module(module_name)
+        except Exception as exc:
+            raise cspec.error(f"cannot import module {module_name!r} for {cspec.backend}: {type(exc).__name__}: {exc}",
+                              "backend", hint="check the module is installed and importable") from None
+        factory = getattr(module, attr, None)
+        if factory is None:
+            names = [n for n in dir(module) if not n.startswith("_")]
+            raise cspec.error(f"module {module_name!r} has no {attr!r}{did_you_mean(attr, names)}", "backend")
+        return factory, cspec.backend
+    try:
+        return host.get(cspec.kind, cspec.backend).factory, cspec.backend
+    except UnknownComponentError as exc:
+        raise SpecError(exc.message, path=f"{cspec.role}.backend" if cspec.settings or cspec.line else cspec.role,
+                        line=cspec.line, file=cspec.file, hint=exc.hint) from None
+    except ClimbError as exc:
+        raise SpecError(exc.message, path=cspec.role, line=cspec.line, file=cspec.file, hint=exc.hint) from None
+
+
+def _signature_target(factory: Callable[..., Any]) -> Callable[..., Any]:
+    target = getattr(factory, "target", None)  # lazily imported built-ins name their class
+    if isinstance(target, str):
+        module, _, attr = target.partition(":")
+        return getattr(importlib.import_module(module), attr)
+    return factory
+
+
+def build_component(host: PluginHost, cspec: ComponentSpec, base_dir: str = ".", **context: Any) -> Any:
+    """Build the component a spec role names, checking its settings against the
+    factory's signature and the result against its kind's contract.
+
+    :param context: extra keyword arguments (``suite=``, ``skills=``) passed only when
+        the factory accepts them.
+    """
+    factory, name = _resolve_factory(host, cspec)
+    target = _signature_target(factory)
+    try:
+        signature = inspect.signature(target)
+    except (TypeError, ValueError):
+        signature = None
+    settings = dict(cspec.settings)
+    for key, value in settings.items():
+        if _is_path_setting(key) and isinstance(value, str) and value and not os.path.isabs(value):
+            settings[key] = str(Path(base_dir, value))
+    kwargs: dict[str, Any] = {}
+    if signature is not None:
+        params = signature.parameters
+        var_kw = any(p.kind is p.VAR_KEYWORD for p in params.values())
+        accepted = [n for n, p in params.items() if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD) and n not in context and n != "self"]
+        for key, value in settings.items():
+            if key not in params and not var_kw:
+                raise cspec.error(
+                    f"{name} has no setting {key!r}{did_you_mean(key, accepted)}; its settings are {', '.join(accepted) or 'none'}",
+                    key,
+                )
+            if key in params:
+                settings[key] = check_value(value, params[key].annotation, f"{cspec.role}.{key}", cspec.setting_lines.get(key, cspec.line), cspec.file)
+        missing = [n for n in accepted if params[n].default is inspect.Parameter.empty and n not in settings]
+        if missing:
+            raise cspec.error(f"{name} needs the setting{'s' if len(missing) > 1 else ''} {', '.join(missing)}",
+                              hint=f"add {missing[0]}: ... under {cspec.role}")
+        for key, value in context.items():
+            if key in params or var_kw:
+                kwargs[key] = value
+    try:
+        component = factory(**settings, **kwargs)
+    except ClimbError as exc:
+        raise SpecError(f"{name}: {exc.message}", path=cspec.role, line=cspec.line, file=cspec.file, hint=exc.hint) from None
+    except (TypeError, ValueError) as exc:
+        raise cspec.error(f"{name} refused its settings: {exc}") from None
+    try:
+        check_contract(cspec.kind, component, name=name)
+    except ContractError as exc:
+        raise SpecError(exc.message, path=cspec.role, line=cspec.line, file=cspec.file, hint=exc.hint) from None
+    return component
+
+
+@attrs.frozen
+class RunResult:
+    """What a run produced: its context (name, directory) and each task's result."""
+
+    run: RunContext
+    results: tuple[TaskResult, ...]
+
+    @property
+    def solved(self) -> int:
+        return sum(r.success for r in self.results)
+
+
+@attrs.define
+class System:
+    """The composed components of a spec, ready to run tasks."""
+
+    spec: Spec
+    host: PluginHost
+    suite: Any
+    environment: Any
+    skills: Any
+    planner: Any
+    validator: Any
+    perception: Any
+    llm: Any = None
+    _domain_text: str | None = None
+
+    # ------------------------------------------------------------------ tasks
+
+    def tasks(self, ids: Sequence[str] | None = None) -> list[Task]:
+        """The tasks to run: ``ids`` if given, else the spec's, else all of the suite's."""
+        every = list(self.suite.tasks())
+        wanted = ids if ids else self.spec.tasks
+        if not wanted:
+            return every
+        by_id = {t.id: t for t in every}
+        out = []
+        for task_id in wanted:
+            if task_id not in by_id:
+                raise SpecError(
+                    f"suite {self.suite.name!r} has no task {task_id!r}{did_you_mean(task_id, by_id)}; "
+                    f"it has {', '.join(list(by_id)[:12])}{' ...' if len(by_id) > 12 else ''}",
+                    path="tasks", file=self.spec.file,
+                )
+            out.append(by_id[task_id])
+        return out
+
+    def known_domain(self) -> str:
+        """The domain PDDL of known-domain mode: the suite's ground truth, a domain file,
+        or the current version of a world-model store."""
+        if self._domain_text is not None:
+            return self._domain_text
+        where = self.spec.domain
+        if where == "ground-truth":
+            text = self.suite.ground_truth_domain
+            if not text:
+                raise SpecError(f"suite {self.suite.name!r} has no ground-truth domain", path="domain", file=self.spec.file,
+                                hint="give a domain file or a model store instead")
+        elif where and os.path.isdir(where):
+            from climb_core.store import ModelStore
+
+            text = ModelStore(where).load().domain
+        elif where:
+            text = Path(where).read_text()
+        else:
+            raise SpecError("this spec gives no domain", path="domain", file=self.spec.file)
+        self._domain_text = text
+        return text
+
+    # ------------------------------------------------------------------ running
+
+    def run(self, task_ids: Sequence[str] | None = None, run_dir: str | None = None, *,
+            reporter: Any = None, log: bool = True) -> RunResult:
+        """Run the spec's method on the tasks and return every task's result.
+
+        :param task_ids: the tasks to run; by default the spec's.
+        :param run_dir: the run's directory; by default ``<spec.run_dir>/<timestamp>-<name>``.
+        :param reporter: an observer for the console (``climb_core.reporting.ConsoleReporter``).
+        :param log: write the JSON-lines run log and results into the run directory.
+        """
+        from climb_core.methods import method_function
+        from climb_core.reporting import RunLog, to_jsonable
+
+        tasks = self.tasks(task_ids)
+        directory = Path(run_dir) if run_dir else _new_run_dir(self.spec.run_dir, self.spec.name)
+        directory.mkdir(parents=True, exist_ok=True)
+        run = RunContext(self.spec.name, str(directory), self.spec.method, len(tasks))
+        observers = []
+        if log:
+            observers.append(RunLog(directory / "run.jsonl"))
+            (directory / "spec.json").write_text(json.dumps(self.spec.raw, indent=2, default=str))
+        if reporter is not None:
+            observers.append(reporter)
+        for obs in observers:
+            self.host.register_observer(obs)
+        method = method_function(self.spec.method)
+        results: list[TaskResult] = []
+        try:
+            self.host.hook.run_started(run=run, spec=self.spec.raw)
+            for index, task in enumerate(tasks):
+                self.host.hook.task_started(run=run, task=task, index=index)
+                start = time.perf_counter()
+                try:
+                    result = method(self, run, task)
+                except (PDDLError, ClimbError) as exc:
+                    # A task that cannot go on ends as a failure with its reason; the
+                    # run goes on with the next task.
+                    result = TaskResult(task.id, False, self.spec.method, reason=str(exc))
+                result = attrs.evolve(result, time_s=time.perf_counter() - start)
+                results.append(result)
+                if log:
+                    with open(directory / "results.jsonl", "a") as fh:
+                        fh.write(json.dumps(to_jsonable(result)) + "\n")
+                self.host.hook.task_finished(run=run, task=task, result=result)
+            self.host.hook.run_finished(run=run, results=results)
+        finally:
+            for obs in observers:
+                self.host.unregister_observer(obs)
+                close = getattr(obs, "close", None)
+                if close:
+                    close()
+        return RunResult(run, tuple(results))
+
+    def close(self) -> None:
+        """Release the environment's resources (simulators, robot connections)."""
+        close = getattr(self.environment, "close", None)
+        if callable(close):
+            close()
+
+
+def _new_run_dir(parent: str, name: str) -> Path:
+    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = Path(parent, f"{stamp}-{name}")
+    candidate, n = base, 1
+    while candidate.exists():
+        n += 1
+        candidate = Path(f"{base}-{n}")
+    return candidate
+
+
+def compose(spec: Spec | str | os.PathLike | Mapping[str, Any], *, overrides: Mapping[str, str] | None = None,
+            host: PluginHost | None = None) -> System:
+    """Build the system a spec describes.
+
+    :param spec: a :class:`Spec`, a path to a YAML spec, or the spec as a mapping.
+    :param overrides: dotted-path settings applied after reading (``{"planner.backend": "pyperplan"}``).
+    :param host: the plugin host; by default the installed plugins.
+    :returns: a :class:`System`; call :meth:`System.run` to run its tasks.
+    """
+    if not isinstance(spec, Spec):
+        spec = load_spec(spec, overrides)
+    host = host or get_host()
+    base = spec.base_dir
+    c = spec.components
+    suite = build_component(host, c["suite"], base)
+    skills_spec = c.get("skills") or ComponentSpec("skills", "skill_library", suite.skill_library, {}, spec.file, c["suite"].line)
+    skills = build_component(host, skills_spec, base, suite=suite)
+    environment = build_component(host, c["environment"], base, suite=suite, skills=skills)
+    planner = build_component(host, c["planner"], base)
+    validator = build_component(host, c["validator"], base)
+    perception = build_component(host, c["perception"], base)
+    llm = build_component(host, c["llm"], base) if "llm" in c else None
+    system = System(spec, host, suite, environment, skills, planner, validator, perception, llm)
+    if spec.method == "known-domain":
+        from climb_core.planning import check_requirements
+
+        domain = system.known_domain()
+        try:
+            check_requirements(c["planner"].backend, frozenset(planner.supported_requirements), domain)
+        except ClimbError as exc:
+            raise c["planner"].error(exc.message, hint=exc.hint) from None
+    return system

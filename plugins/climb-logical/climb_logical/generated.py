@@ -1,0 +1,112 @@
+"""What the generated task suites share: seeding, curriculum order, and the checks.
+
+A suite subclasses :class:`GeneratedSuite`, sets its class attributes (``name``,
+``domain_description``, ``ground_truth_domain``, ``skill_library``), adds its size
+settings as attrs fields, and implements ``_sample(rng, index)`` returning one
+problem's PDDL and its natural-language text.
+"""
+
+from __future__ import annotations
+
+import random
+
+import attrs
+
+from climb_core.errors import ClimbError, SpecError
+from climb_core.types import Task
+
+
+def spread(low: int, high: int, index: int, count: int) -> int:
+    """The size of task ``index`` of ``count`` when sizes grow evenly from ``low`` to ``high``.
+
+    Tasks are a curriculum: the first is the smallest and the last the largest, so a
+    continual learner meets easy problems first.
+    """
+    if count <= 1:
+        return low
+    return low + round(index * (high - low) / (count - 1))
+
+
+def join_words(words: list[str]) -> str:
+    """``a``, ``a and b``, ``a, b and c``: a list as English."""
+    if len(words) <= 1:
+        return "".join(words)
+    return f"{', '.join(words[:-1])} and {words[-1]}"
+
+
+def plural(count: int, noun: str) -> str:
+    """``1 block``, ``3 blocks``."""
+    return f"{count} {noun}{'' if count == 1 else 'es' if noun.endswith('x') else 's'}"
+
+
+#: Tries per task before giving up on drawing a goal that does not already hold.
+_MAX_TRIES = 200
+
+
+@attrs.define
+class GeneratedSuite:
+    """A seeded, deterministic suite of ``count`` generated tasks.
+
+    Task ``i`` is drawn with its own ``random.Random`` seeded from the suite's seed, so
+    each task can be regenerated from ``Task.seed`` alone; tasks whose goal already
+    holds in the initial state are redrawn.
+    """
+
+    count: int = 20
+    seed: int = 0
+
+    _tasks: tuple[Task, ...] | None = attrs.field(default=None, init=False, repr=False, eq=False)
+
+    # Contract attributes, set by each subclass. They carry no annotation on purpose:
+    # attrs would otherwise make them settings.
+    name = ""
+    domain_description = ""
+    ground_truth_domain = None
+    skill_library = ""
+
+    def __attrs_post_init__(self) -> None:
+        if not isinstance(self.count, int) or self.count < 1:
+            raise SpecError(
+                f"{self.name} suite: count must be a whole number of at least 1, got {self.count!r}",
+                path="count", hint="set count to how many tasks to generate, e.g. 20",
+            )
+
+    def tasks(self) -> tuple[Task, ...]:
+        """The suite's tasks ``p01``, ``p02``, ... in curriculum order (generated once)."""
+        if self._tasks is None:
+            master = random.Random(self.seed)
+            self._tasks = tuple(self._task(i, master.randrange(2**31)) for i in range(self.count))
+        return self._tasks
+
+    def _task(self, index: int, task_seed: int) -> Task:
+        from climb_core.pddl import Simulation
+
+        rng = random.Random(task_seed)
+        width = max(2, len(str(self.count)))
+        task_id = f"p{index + 1:0{width}d}"
+        for _ in range(_MAX_TRIES):
+            problem, text = self._sample(rng, index, task_id)
+            if not Simulation(self.ground_truth_domain, problem).goal_holds():
+                return Task(task_id, text, suite=self.name, problem_pddl=problem, seed=task_seed)
+        raise ClimbError(  # pragma: no cover - only reachable with degenerate size settings
+            f"{self.name} suite: task {task_id} drew a goal that already holds {_MAX_TRIES} times",
+            hint="widen the suite's size settings so that there is something to do",
+        )
+
+    def _sample(self, rng: random.Random, index: int, task_id: str) -> tuple[str, str]:
+        """One problem's PDDL and text; the subclass decides what a problem looks like."""
+        raise NotImplementedError
+
+    def _check_range(self, what: str, low: int, high: int, minimum: int) -> None:
+        """Refuse a size range that is empty or below what the domain needs."""
+        if not (isinstance(low, int) and isinstance(high, int)) or low < minimum or low > high:
+            raise SpecError(
+                f"{self.name} suite: min_{what}={low!r} and max_{what}={high!r} are not a range "
+                f"of whole numbers from at least {minimum}",
+                path=f"min_{what}",
+                hint=f"set {minimum} <= min_{what} <= max_{what}",
+            )
+
+    def _size(self, low: int, high: int, index: int) -> int:
+        """The curriculum size of task ``index`` (see :func:`spread`)."""
+        return spread(low, high, index, self.count)

@@ -1,0 +1,13 @@
+# Known-domain mode: the ground-truth heavy domain, no language model.
+# Plans each of the suite's 20 tasks with Fast Downward, checks the plan with
+# unified-planning's validator and executes it in the ground-truth logical world.
+#   climb-cli compose specs/heavy-known.yaml
+#   climb-cli compose specs/heavy-known.yaml --set planner.backend=pyperplan
+name: heavy-known
+suite: {backend: heavy, count: 20, seed: 0}
+environment: logical
+planner: {backend: fast-downward, timeout_s: 60}
+validator: up
+perception: ground-truth
+domain: ground-truth
+tasks: all
