@@ -98,6 +98,11 @@ def compose(spec: str, tasks: tuple[str, ...], sets: tuple[str, ...], run_dir: s
         sys.exit(1)
 
 
+from climb_core.model_cli import model  # noqa: E402  (defined beside the store it reads)
+
+cli.add_command(model)
+
+
 def main() -> None:
     """Entry point of the ``climb-cli`` console script."""
     from climb_core.plugins import get_host

@@ -69,16 +69,21 @@ def _located(exc: Exception, which: str, text: str) -> PDDLError:
     )
 
 
-def check_domain(domain: str) -> None:
-    """Raise :class:`PDDLError` (with the line) if ``domain`` does not parse on its own."""
+@functools.lru_cache(maxsize=64)
+def parse_domain(domain: str) -> "upm.Problem":
+    """The unified-planning problem of a domain alone (no objects, no init), parsed once
+    per text; raises :class:`PDDLError` with the line at fault. Must not be changed."""
     from unified_planning.io import PDDLReader
 
     try:
-        PDDLReader(environment=_environment()).parse_problem_string(domain, None)
-    except PDDLError:
-        raise
+        return PDDLReader(environment=_environment()).parse_problem_string(domain, None)
     except Exception as exc:
         raise _located(exc, "domain", domain) from exc
+
+
+def check_domain(domain: str) -> None:
+    """Raise :class:`PDDLError` (with the line) if ``domain`` does not parse on its own."""
+    parse_domain(domain)
 
 
 @functools.lru_cache(maxsize=64)
@@ -90,13 +95,11 @@ def parse_problem(domain: str, problem: str) -> "upm.Problem":
     """
     from unified_planning.io import PDDLReader
 
-    reader = PDDLReader(environment=_environment())
+    # The domain alone first, so an error is blamed on the right file; that parse is
+    # cached, so the many problems of one domain pay for it once.
+    parse_domain(domain)
     try:
-        reader.parse_problem_string(domain, None)
-    except Exception as exc:
-        raise _located(exc, "domain", domain) from exc
-    try:
-        return reader.parse_problem_string(domain, problem)
+        return PDDLReader(environment=_environment()).parse_problem_string(domain, problem)
     except Exception as exc:
         raise _located(exc, "problem", problem) from exc
 
@@ -133,13 +136,18 @@ def from_up_plan(up_plan) -> Plan:
     )
 
 
+def _norm(name: str) -> str:
+    return name.lower().replace("-", "_")
+
+
 def ground(problem: "upm.Problem", action: GroundAction):
     """The unified-planning ``ActionInstance`` of ``action``, or a :class:`PDDLError`
     saying which name or arity does not match."""
     from unified_planning.plans import ActionInstance
 
-    names = {a.name.lower(): a for a in problem.actions}
-    up_action = names.get(action.name.lower())
+    # Skills are Python identifiers (pick_up) where PDDL names often use hyphens (pick-up).
+    names = {_norm(a.name): a for a in problem.actions}
+    up_action = names.get(_norm(action.name))
     if up_action is None:
         raise PDDLError(
             f"action {action} names no action of the domain; actions are {', '.join(sorted(names))}"

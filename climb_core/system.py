@@ -138,6 +138,7 @@ class System:
     perception: Any
     llm: Any = None
     _domain_text: str | None = None
+    _sandbox: Any = None
 
     # ------------------------------------------------------------------ tasks
 
@@ -235,11 +236,24 @@ class System:
                     close()
         return RunResult(run, tuple(results))
 
+    def sandbox(self):
+        """The grounding sandbox of this system, started on first use and kept for the
+        run, so that evaluating a state costs one round trip, not a process start."""
+        if self._sandbox is None:
+            from climb_core.sandbox import GroundingSandbox
+
+            cfg = self.spec.climb
+            self._sandbox = GroundingSandbox(timeout_s=cfg.sandbox_timeout_s, memory_mb=cfg.sandbox_memory_mb)
+        return self._sandbox
+
     def close(self) -> None:
-        """Release the environment's resources (simulators, robot connections)."""
+        """Release the environment's resources (simulators, robot connections) and the sandbox."""
         close = getattr(self.environment, "close", None)
         if callable(close):
             close()
+        if self._sandbox is not None:
+            self._sandbox.close()
+            self._sandbox = None
 
 
 def _new_run_dir(parent: str, name: str) -> Path:

@@ -230,7 +230,8 @@ class LLMRequest:
         payload = json.dumps(
             {
                 "messages": [[m.role, m.content] for m in self.messages],
-                "temperature": self.temperature,
+                # 0 and 0.0 are the same request, whatever the spec or cassette wrote.
+                "temperature": None if self.temperature is None else float(self.temperature),
                 "max_tokens": self.max_tokens,
             },
             sort_keys=True,
@@ -322,3 +323,43 @@ class TaskResult:
     usage: TokenUsage = TokenUsage()
     time_s: float = 0.0
     timings: Mapping[str, float] = attrs.field(factory=dict, converter=_frozen_mapping)
+
+
+# --------------------------------------------------------------------------- world models
+
+
+@attrs.frozen
+class Predicate:
+    """A predicate of the world model: its name, typed parameters, what it means in
+    words, and the source of its grounding function (``def name(state, *objs) -> bool``)
+    where the world gives continuous state."""
+
+    name: str
+    parameters: tuple[SkillParameter, ...] = attrs.field(default=(), converter=_tuple)
+    description: str = ""
+    grounding: str | None = None
+
+    @property
+    def arity(self) -> int:
+        return len(self.parameters)
+
+    def signature(self) -> str:
+        """``(on ?a - block ?b - block)``."""
+        params = " ".join(f"?{p.name} - {p.type}" if p.type != "object" else f"?{p.name}" for p in self.parameters)
+        return f"({self.name}{' ' + params if params else ''})"
+
+
+@attrs.frozen
+class WorldModel:
+    """What CLIMB learns and keeps: the domain PDDL and its predicates with their
+    grounding functions. ``version`` and ``task`` say which store version and task
+    produced it (0 and "" before it is saved)."""
+
+    domain: str
+    predicates: tuple[Predicate, ...] = attrs.field(default=(), converter=_tuple)
+    version: int = 0
+    task: str = ""
+
+    def predicate(self, name: str) -> Predicate | None:
+        """The predicate called ``name``, or ``None``."""
+        return next((p for p in self.predicates if p.name == name), None)

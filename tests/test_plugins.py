@@ -2,18 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.metadata
 import json
 import os
 import subprocess
 import sys
-import warnings
 
 import attrs
 import pytest
 
 import climb_core
-from climb_core.errors import ContractError, PluginError, UnknownComponentError
+from climb_core.errors import PluginError, UnknownComponentError
 from climb_core.plugins import PluginHost, PluginLoadWarning
 from climb_core.types import PlannerResult, PlanStatus
 

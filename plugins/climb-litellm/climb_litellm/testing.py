@@ -22,15 +22,17 @@ from typing import Any, Callable, Iterable, Mapping
 
 import attrs
 
-#: A scripted reply: the completion text, or a dict ``{"status": 500, "body": {...}}``
-#: (``body`` a dict sent as JSON or a string sent as is; ``text`` and ``usage`` make a
-#: normal completion; ``delay_s`` waits before answering, to provoke timeouts).
-Reply = Any  # str | Mapping[str, Any]
+#: A scripted reply is the completion text, or a dict with any of: ``status`` (default
+#: 200; another status answers an OpenAI-style error carrying ``message``), ``text`` and
+#: ``usage`` (``{"prompt_tokens": .., "completion_tokens": ..}``) for a completion,
+#: ``body`` (a dict sent as JSON, or a string sent as is) to send exactly that, and
+#: ``delay_s`` to wait before answering (to provoke timeouts).
+Reply = "str | Mapping[str, Any]"
 
 
 @attrs.frozen
 class RecordedRequest:
-    """One request the server received: its path, headers and JSON body."""
+    """One request the server received: its path, headers (names in lower case) and JSON body."""
 
     path: str
     headers: Mapping[str, str]
@@ -112,7 +114,8 @@ class OpenAICompatibleServer:
                     body = json.loads(raw or b"{}")
                 except json.JSONDecodeError:
                     body = raw.decode("utf-8", "replace")
-                status, payload, delay = server._answer(self.path, dict(self.headers), body)
+                headers = {k.lower(): v for k, v in self.headers.items()}
+                status, payload, delay = server._answer(self.path, headers, body)
                 if delay:
                     time.sleep(delay)
                 data = payload.encode() if isinstance(payload, str) else json.dumps(payload).encode()
@@ -130,7 +133,10 @@ class OpenAICompatibleServer:
 
         self._httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
         self._httpd.daemon_threads = True
-        self._thread = threading.Thread(target=self._httpd.serve_forever, name="openai-test-server", daemon=True)
+        # A short poll interval makes stop() quick (shutdown waits for one poll).
+        self._thread = threading.Thread(
+            target=self._httpd.serve_forever, kwargs={"poll_interval": 0.05}, name="openai-test-server", daemon=True
+        )
         self._thread.start()
 
     def stop(self) -> None:

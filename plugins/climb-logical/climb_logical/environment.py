@@ -16,12 +16,6 @@ from climb_core.errors import ClimbError
 from climb_core.types import ExecutionOutcome, GroundAction, Observation, Task, TaskObject
 
 
-def _normalise(name: str) -> str:
-    # Skill names are Python identifiers (``pick_up``) while PDDL names may use hyphens
-    # (``pick-up``): both spellings must reach the same action.
-    return name.lower().replace("_", "-")
-
-
 @attrs.define
 class LogicalEnvironment:
     """The ground-truth logical world of a task suite.
@@ -78,7 +72,7 @@ class LogicalEnvironment:
         """
         sim = self._simulation()
         self._steps += 1
-        outcome = sim.apply(self._resolve(action))
+        outcome = sim.apply(action)  # names match skills: climb_core.pddl.ground maps pick_up to pick-up
         if outcome.ok:
             return outcome
         return ExecutionOutcome(False, f"step {self._steps}: {outcome.message}", outcome.unsatisfied)
@@ -124,13 +118,6 @@ class LogicalEnvironment:
                 hint="call reset(task) before objects(), execute(), observe() or goal_reached()",
             )
         return self._sim
-
-    def _resolve(self, action: GroundAction) -> GroundAction:
-        # Map a Python-style name onto the domain's own spelling; unknown names pass
-        # through so the simulation reports them with the list of real actions.
-        by_normal = {_normalise(a.name): a.name for a in self._sim.problem.actions}
-        real = by_normal.get(_normalise(action.name), action.name)
-        return GroundAction(real, action.args)
 
 
 def _suite_by_name(name: str):

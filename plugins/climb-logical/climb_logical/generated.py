@@ -67,8 +67,8 @@ class GeneratedSuite:
     def __attrs_post_init__(self) -> None:
         if not isinstance(self.count, int) or self.count < 1:
             raise SpecError(
-                f"{self.name} suite: count must be a whole number of at least 1, got {self.count!r}",
-                path="count", hint="set count to how many tasks to generate, e.g. 20",
+                f"count must be a whole number of at least 1, got {self.count!r}",
+                hint="set count to how many tasks to generate, e.g. 20",
             )
 
     def tasks(self) -> tuple[Task, ...]:
@@ -98,12 +98,14 @@ class GeneratedSuite:
         raise NotImplementedError
 
     def _check_range(self, what: str, low: int, high: int, minimum: int) -> None:
-        """Refuse a size range that is empty or below what the domain needs."""
+        """Refuse a size range that is empty or below what the domain needs.
+
+        Errors name the settings, not the suite: compose prefixes the spec location.
+        """
         if not (isinstance(low, int) and isinstance(high, int)) or low < minimum or low > high:
             raise SpecError(
-                f"{self.name} suite: min_{what}={low!r} and max_{what}={high!r} are not a range "
-                f"of whole numbers from at least {minimum}",
-                path=f"min_{what}",
+                f"min_{what}={low!r} and max_{what}={high!r} are not a range of whole numbers "
+                f"from at least {minimum}",
                 hint=f"set {minimum} <= min_{what} <= max_{what}",
             )
 

@@ -15,11 +15,11 @@ from climb_core.types import PlannerResult
 
 @attrs.define
 class PyperplanPlanner:
-    """pyperplan (greedy best-first with hFF by default) in a child process with a timeout."""
+    """pyperplan (greedy best-first with h_add by default: it solves every default blocksworld task in the time limit, where h_FF does not) in a child process with a timeout."""
 
     timeout_s: float = 60.0
     search: str = "gbf"
-    heuristic: str = "hff"
+    heuristic: str = "hadd"
 
     #: pyperplan reads STRIPS with types, nothing more.
     supported_requirements = frozenset({":strips", ":typing"})

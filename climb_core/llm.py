@@ -1,0 +1,81 @@
+"""Talking to the language model during one task: budgets, logs, and asking again.
+
+Every CLIMB module asks through an :class:`LLMSession`, which counts calls and tokens
+against the task's budget, tells observers (``llm_called``) so that every prompt and
+reply reaches the run log, and re-asks with the error when a reply cannot be used.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable, TypeVar
+
+from climb_core.errors import BudgetExceeded, ClimbError, PDDLError
+from climb_core.types import LLMRequest, LLMResponse, Message, RunContext, Task, TokenUsage
+
+T = TypeVar("T")
+
+
+class LLMSession:
+    """The model calls of one task."""
+
+    def __init__(self, backend, hook, run: RunContext, task: Task, *, max_calls: int | None = None,
+                 max_tokens: int | None = None, max_fix_attempts: int = 3, temperature: float | None = None) -> None:
+        self.backend = backend
+        self.hook = hook
+        self.run = run
+        self.task = task
+        self.max_calls = max_calls
+        self.max_tokens = max_tokens
+        self.max_fix_attempts = max_fix_attempts
+        self.temperature = temperature
+        self.calls = 0
+        self.usage = TokenUsage()
+        self.time_s = 0.0
+        self.scripted = False
+
+    def complete(self, module: str, messages: list[Message]) -> LLMResponse:
+        """One call, within the budget; raises :class:`BudgetExceeded` when it is spent."""
+        if self.max_calls is not None and self.calls >= self.max_calls:
+            raise BudgetExceeded(f"the task reached its budget of {self.max_calls} model calls",
+                                 hint="raise climb.max_llm_calls in the spec")
+        if self.max_tokens is not None and self.usage.total_tokens >= self.max_tokens:
+            raise BudgetExceeded(f"the task reached its budget of {self.max_tokens} tokens "
+                                 f"({self.usage.total_tokens} used)", hint="raise climb.max_tokens in the spec")
+        request = LLMRequest(tuple(messages), temperature=self.temperature, module=module)
+        start = time.perf_counter()
+        response = self.backend.complete(request)
+        self.time_s += time.perf_counter() - start
+        self.calls += 1
+        self.usage = self.usage + response.usage
+        self.scripted = self.scripted or response.scripted
+        self.hook.llm_called(run=self.run, task=self.task, request=request, response=response)
+        return response
+
+    def ask(self, module: str, messages: list[Message], parse: Callable[[str], T], what: str) -> T:
+        """Ask, and while the reply cannot be used, say why and ask again (bounded).
+
+        :param parse: reads the reply; raises a :class:`ClimbError` (a reply error, a PDDL
+            error, a grounding error) whose message is sent back to the model.
+        :param what: what the reply must contain, for the re-asking message.
+        """
+        messages = list(messages)
+        last_error = ""
+        for attempt in range(self.max_fix_attempts + 1):
+            response = self.complete(module, messages)
+            try:
+                return parse(response.text)
+            except (ClimbError, PDDLError) as exc:
+                if isinstance(exc, BudgetExceeded):
+                    raise
+                last_error = exc.message if isinstance(exc, ClimbError) else str(exc)
+                messages += [
+                    Message("assistant", response.text),
+                    Message("user", f"Your reply could not be used:\n{last_error}\n\nReply again with {what}, fixing this."),
+                ]
+        raise ModuleFailed(f"{module}: no usable reply after {self.max_fix_attempts + 1} attempts; the last problem: {last_error}",
+                           hint="see the run log for every prompt and reply")
+
+
+class ModuleFailed(ClimbError):
+    """A CLIMB module got no usable reply within its attempts."""

@@ -1,0 +1,36 @@
+"""The LLM-Plan baseline: the language model writes the plan itself, with no PDDL and no
+planner; the plan is executed in the environment and scored like any other."""
+
+from __future__ import annotations
+
+from climb_core.errors import BudgetExceeded, LLMError
+from climb_core.execution import execute_plan
+from climb_core.llm import LLMSession, ModuleFailed
+from climb_core.modules import ModuleContext, write_plan
+from climb_core.types import RunContext, Task, TaskResult
+
+
+def run_llm_plan(system, run: RunContext, task: Task) -> TaskResult:
+    """Ask the model for a plan, execute it, and report whether the goal holds."""
+    cfg = system.spec.climb
+    session = LLMSession(system.llm, system.host.hook, run, task, max_calls=cfg.max_llm_calls, max_tokens=cfg.max_tokens,
+                         max_fix_attempts=cfg.max_fix_attempts)
+    system.environment.reset(task)
+    ctx = ModuleContext(system.suite.domain_description, tuple(system.skills.skills()), task.text,
+                        tuple(system.environment.objects()))
+    try:
+        plan = write_plan(session, ctx)
+    except (BudgetExceeded, ModuleFailed, LLMError) as exc:
+        return TaskResult(task.id, False, "llm-plan", rollouts=0, reason=exc.message, llm_calls=session.calls,
+                          usage=session.usage, timings={"llm": session.time_s})
+    done = execute_plan(system, run, task, plan, rollout=1)
+    success = system.environment.goal_reached()
+    if success:
+        reason = "goal reached"
+    elif done.discrepancy is not None:
+        reason = f"step {done.discrepancy.step + 1} failed: {done.discrepancy.message}"
+    else:
+        reason = "the plan ran to the end but the goal does not hold"
+    return TaskResult(task.id, success, "llm-plan", rollouts=1, steps=done.steps, plan=plan, reason=reason,
+                      llm_calls=session.calls, usage=session.usage,
+                      timings={"llm": session.time_s, "execution": done.execution_s, "perception": done.perception_s})

@@ -1,0 +1,304 @@
+"""CLIMB's language-model modules, each beside its prompt in ``prompts/``.
+
+| module                  | prompt                          | returns                 |
+|-------------------------|---------------------------------|-------------------------|
+| domain & problem        | ``domain_problem_generation``   | :class:`Generation`     |
+| predicate grounding     | ``predicate_grounding``         | grounding sources       |
+| predicate update        | ``predicate_update``            | :class:`PredicateUpdate`|
+| plan repair             | ``plan_repair``                 | :class:`Generation`     |
+| LLM-Plan baseline       | ``llm_plan``                    | a plan                  |
+
+Each module builds its messages from typed inputs and parses the reply into typed
+values; a reply that cannot be used (no PDDL, PDDL that fails the checks, code that
+does not compile) goes back to the model with the reason, a bounded number of times.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import string
+from importlib import resources
+from typing import Any, Iterable, Mapping, Sequence
+
+import attrs
+
+from climb_core.checks import check_pddl
+from climb_core.llm import LLMSession
+from climb_core.pddl import requirements
+from climb_core.replies import ReplyError, find_json, find_pddl, find_plan, python_functions, require_pddl
+from climb_core.types import Message, Plan, Predicate, Skill, SkillParameter, TaskObject, WorldModel
+
+#: What generated domains may require: what every bundled planner can take.
+DEFAULT_REQUIREMENTS = (":strips", ":typing")
+
+
+@functools.lru_cache(maxsize=None)
+def prompt_template(name: str) -> string.Template:
+    """The prompt ``prompts/<name>.txt`` shipped with the core."""
+    text = (resources.files("climb_core") / "prompts" / f"{name}.txt").read_text(encoding="utf-8")
+    return string.Template(text)
+
+
+def render(name: str, **fields: Any) -> str:
+    """Fill prompt ``name``; every ``$field`` of the template must be given."""
+    return prompt_template(name).substitute(**fields).strip() + "\n"
+
+
+@attrs.frozen
+class Generation:
+    """A domain and a problem the model wrote, with its predicates."""
+
+    domain: str
+    problem: str
+    predicates: tuple[Predicate, ...] = ()
+
+
+@attrs.frozen
+class PredicateUpdate:
+    """Predicates the model added or changed after a failure, and why."""
+
+    predicates: tuple[Predicate, ...]
+    explanation: str = ""
+
+
+# --------------------------------------------------------------------------- formatting
+
+
+def skills_text(skills: Sequence[Skill]) -> str:
+    """The skills as Python signatures with docstrings, as the model reads them."""
+    return "\n\n".join(s.signature for s in skills)
+
+
+def objects_text(objects: Iterable[TaskObject]) -> str:
+    """``b1 (block), b2 (block)``."""
+    return ", ".join(f"{o.name} ({o.type})" if o.type != "object" else o.name for o in objects) or "(none)"
+
+
+def state_text(state: Mapping[str, Any] | None, atoms: Iterable[str] = ()) -> str:
+    """The perceived state, for a prompt: the continuous state as JSON and the atoms
+    that hold (or a note that the world gives no continuous state)."""
+    parts = []
+    if state:
+        parts.append("Continuous state:\n```json\n" + json.dumps(state, indent=1, default=_round)[:6000] + "\n```")
+    atoms = sorted(atoms)
+    if atoms:
+        parts.append("True atoms: " + " ".join(atoms))
+    return "\n".join(parts) or "(the world reports no continuous state; reason from the task text and the actions executed)"
+
+
+def _round(value: Any) -> Any:
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    return str(value)
+
+
+def predicates_text(predicates: Iterable[Predicate]) -> str:
+    """One predicate per line: ``(on ?a - block ?b - block): a is on b``."""
+    lines = [f"- {p.signature()}: {p.description or '(no description)'}" for p in predicates]
+    return "\n".join(lines) or "(none)"
+
+
+# --------------------------------------------------------------------------- parsing
+
+
+def _parameters(raw: Any) -> tuple[SkillParameter, ...]:
+    params = []
+    for item in raw or []:
+        if isinstance(item, Mapping):
+            params.append(SkillParameter(str(item.get("name", f"x{len(params)}")).lstrip("?"), str(item.get("type", "object"))))
+        elif isinstance(item, str):
+            name, _, typ = item.partition("-")
+            params.append(SkillParameter(name.strip().lstrip("?"), typ.strip() or "object"))
+    return tuple(params)
+
+
+def parse_predicates(reply: str, required: bool = False) -> tuple[Predicate, ...]:
+    """Predicates from the reply's JSON list of ``{name, parameters, description}``."""
+    data = find_json(reply)
+    if data is None:
+        if required:
+            raise ReplyError('the reply has no JSON list of predicates: expected ```json [{"name": ..., "parameters": [...], "description": ...}]```')
+        return ()
+    if isinstance(data, Mapping):
+        data = data.get("predicates", [data])
+    if not isinstance(data, list):
+        raise ReplyError(f"the predicates must be a JSON list, not {type(data).__name__}")
+    out = []
+    for i, item in enumerate(data):
+        if not isinstance(item, Mapping) or not isinstance(item.get("name"), str) or not item["name"].strip():
+            raise ReplyError(f"predicate {i + 1} of the JSON list has no name: {json.dumps(item)[:200]}")
+        out.append(Predicate(item["name"].strip().lower(), _parameters(item.get("parameters")), str(item.get("description", ""))))
+    return tuple(out)
+
+
+def domain_predicates(domain: str) -> tuple[Predicate, ...]:
+    """The predicates a domain declares, with their typed parameters."""
+    from climb_core.checks import SExpr, _typed_list, read_sexpr
+
+    tree = read_sexpr(domain, "domain")
+    out = []
+    for section in tree[1:]:
+        if isinstance(section, SExpr) and section and section[0] == ":predicates":
+            for p in section[1:]:
+                if isinstance(p, SExpr) and p:
+                    out.append(Predicate(str(p[0]), tuple(SkillParameter(str(n).lstrip("?"), t) for n, t in _typed_list(p[1:]))))
+    return tuple(out)
+
+
+def merge_predicates(domain: str, described: Iterable[Predicate], previous: Iterable[Predicate] = ()) -> tuple[Predicate, ...]:
+    """The domain's own predicates, each with the best description and grounding known:
+    from the reply first, then from the previous model (a grounding is kept only while
+    the predicate's arity is unchanged)."""
+    by_reply = {p.name: p for p in described}
+    by_prev = {p.name: p for p in previous}
+    out = []
+    for p in domain_predicates(domain):
+        desc = by_reply.get(p.name) or by_prev.get(p.name)
+        prev = by_prev.get(p.name)
+        grounding = prev.grounding if prev is not None and prev.arity == p.arity and not _modified(by_reply.get(p.name), prev) else None
+        out.append(attrs.evolve(p, description=desc.description if desc else "", grounding=grounding))
+    return tuple(out)
+
+
+def _modified(new: Predicate | None, old: Predicate) -> bool:
+    return new is not None and bool(new.description) and new.description != old.description
+
+
+# --------------------------------------------------------------------------- modules
+
+
+@attrs.frozen
+class ModuleContext:
+    """What every module may put in its prompt."""
+
+    domain_description: str
+    skills: tuple[Skill, ...]
+    task_text: str
+    objects: tuple[TaskObject, ...]
+    requirements: tuple[str, ...] = DEFAULT_REQUIREMENTS
+
+    @property
+    def object_names(self) -> list[str]:
+        return [o.name for o in self.objects]
+
+
+def _check_generation(ctx: ModuleContext, domain: str, problem: str) -> None:
+    allowed = set(ctx.requirements)
+    extra = sorted(requirements(domain) - allowed)
+    findings = [f"domain: requirement {r} is not allowed; use only {' '.join(ctx.requirements)}" for r in extra]
+    findings += [str(f) for f in check_pddl(domain, problem, ctx.skills, ctx.object_names)]
+    if findings:
+        raise ReplyError("the PDDL has problems:\n" + "\n".join(f"- {f}" for f in findings))
+
+
+def generate_domain_and_problem(session: LLMSession, ctx: ModuleContext, state_description: str,
+                                prior: WorldModel | None = None) -> Generation:
+    """Domain & problem generation: a domain (or the stored one) and this task's problem."""
+    prior_text = ""
+    if prior is not None:
+        prior_text = (
+            "## A world model learned on earlier tasks\nIt worked before: reuse it. Change it only where this task needs more; "
+            "if it needs nothing more, repeat it unchanged.\n\n```pddl\n" + prior.domain.strip() + "\n```\n\nIts predicates:\n"
+            + predicates_text(prior.predicates)
+        )
+    prompt = render("domain_problem_generation", domain_description=ctx.domain_description, skills=skills_text(ctx.skills),
+                    prior=prior_text, task=ctx.task_text, objects=objects_text(ctx.objects), state=state_description,
+                    requirements=" ".join(ctx.requirements))
+
+    def parse(reply: str) -> Generation:
+        domain = find_pddl(reply, "domain")
+        if domain is None:
+            if prior is None:
+                raise ReplyError("the reply has no PDDL domain: expected a ```pddl block starting with '(define (domain NAME)'")
+            domain = prior.domain
+        problem = require_pddl(reply, "problem")
+        _check_generation(ctx, domain, problem)
+        described = parse_predicates(reply)
+        return Generation(domain, problem, merge_predicates(domain, described, prior.predicates if prior else ()))
+
+    return session.ask("domain_problem_generation", [Message("user", prompt)], parse,
+                       "the domain and the problem in two ```pddl blocks and the predicates in a ```json block")
+
+
+def update_predicates(session: LLMSession, ctx: ModuleContext, model: WorldModel, problem: str, plan: Plan,
+                      failure: str, state_before: str, state_after: str) -> PredicateUpdate:
+    """Predicate update: what the model was missing, after a failure or discrepancy."""
+    prompt = render("predicate_update", domain_description=ctx.domain_description, domain=model.domain.strip(),
+                    problem=problem.strip(), plan="\n".join(f"{i + 1}. {a}" for i, a in enumerate(plan.actions)) or "(none)",
+                    failure=failure, state_before=state_before, state_after=state_after)
+
+    def parse(reply: str) -> PredicateUpdate:
+        preds = parse_predicates(reply, required=True)
+        explanation = reply.split("```")[0].strip()[:1000]
+        return PredicateUpdate(preds, explanation)
+
+    return session.ask("predicate_update", [Message("user", prompt)], parse,
+                       "the predicates to add or change as a ```json list (or [])")
+
+
+def repair_plan(session: LLMSession, ctx: ModuleContext, model: WorldModel, problem: str, failure: str,
+                new_predicates: Iterable[Predicate], state_description: str) -> Generation:
+    """Plan repair: a repaired domain, and a problem starting from the world as it is now."""
+    new_predicates = tuple(new_predicates)
+    prompt = render("plan_repair", task=ctx.task_text, skills=skills_text(ctx.skills), domain=model.domain.strip(),
+                    problem=problem.strip(), failure=failure, predicates=predicates_text(new_predicates),
+                    objects=objects_text(ctx.objects), state=state_description, requirements=" ".join(ctx.requirements))
+
+    def parse(reply: str) -> Generation:
+        domain = find_pddl(reply, "domain") or model.domain
+        new_problem = require_pddl(reply, "problem")
+        _check_generation(ctx, domain, new_problem)
+        return Generation(domain, new_problem, merge_predicates(domain, new_predicates, model.predicates))
+
+    return session.ask("plan_repair", [Message("user", prompt)], parse,
+                       "the repaired domain and the current problem in two ```pddl blocks")
+
+
+def ground_predicates(session: LLMSession, ctx: ModuleContext, predicates: Sequence[Predicate], existing: Sequence[Predicate],
+                      state: Mapping[str, Any], test) -> dict[str, str]:
+    """Predicate grounding & debugging: a function per predicate, checked by ``test``.
+
+    :param test: ``test(sources) -> {name: error message}``; it runs the functions in
+        the sandbox on the current state. Failing functions go back to the model with
+        their errors until they pass or the attempts are spent.
+    """
+    wanted = [p.name for p in predicates]
+    prompt = render("predicate_grounding", domain_description=ctx.domain_description,
+                    state=json.dumps(state, indent=1, default=_round)[:6000],
+                    existing="\n".join(f"```python\n{p.grounding.strip()}\n```" for p in existing if p.grounding) or "(none)",
+                    predicates=predicates_text(predicates))
+
+    def parse(reply: str) -> dict[str, str]:
+        sources = python_functions(reply)
+        missing = [n for n in wanted if n not in sources]
+        if missing:
+            raise ReplyError(f"the reply has no function for {', '.join(missing)}: write def NAME(state, ...) for each")
+        sources = {n: sources[n] for n in wanted}
+        errors = test(sources)
+        if errors:
+            raise ReplyError("these functions failed when run on the current state:\n"
+                             + "\n".join(f"- {name}: {msg}" for name, msg in errors.items()))
+        return sources
+
+    return session.ask("predicate_grounding", [Message("user", prompt)], parse,
+                       "every function in one ```python block")
+
+
+def write_plan(session: LLMSession, ctx: ModuleContext) -> Plan:
+    """LLM-Plan baseline: the model writes the plan itself."""
+    prompt = render("llm_plan", domain_description=ctx.domain_description, skills=skills_text(ctx.skills),
+                    task=ctx.task_text, objects=objects_text(ctx.objects))
+    skills = {s.name.lower(): s for s in ctx.skills}
+
+    def parse(reply: str) -> Plan:
+        plan = find_plan(reply)
+        for i, action in enumerate(plan.actions):
+            skill = skills.get(action.name)
+            if skill is None:
+                raise ReplyError(f"step {i + 1} {action}: {action.name!r} is not a skill; skills are {', '.join(skills)}")
+            if skill.arity != len(action.args):
+                raise ReplyError(f"step {i + 1} {action}: {skill.name} takes {skill.arity} arguments")
+        return plan
+
+    return session.ask("llm_plan", [Message("user", prompt)], parse, "the plan in one ```plan block")

@@ -1,0 +1,1 @@
+"""CLIMB's litellm language-model backend; see :mod:`climb_litellm.plugin`."""
