@@ -121,11 +121,11 @@ def _disarm() -> None:
 # ----------------------------------------------------------------- restricted environment
 
 
-def _module_proxy(module: types.ModuleType, name: str, submodules: dict) -> types.ModuleType:
+def _module_proxy(module: types.ModuleType, name: str, submodules: dict) -> _ReadOnlyModule:
     """A fresh module object holding ``module``'s public attributes, minus the forbidden
     ones and minus any module-valued attribute not in ``submodules`` (so ``np.ma.core``
     and the like, which import ``builtins`` or ``os``, are out of reach)."""
-    proxy = types.ModuleType(name, getattr(module, "__doc__", None))
+    attrs = {}
     for attr in dir(module):
         if attr.startswith("_") or attr in NUMPY_FORBIDDEN:
             continue
@@ -137,10 +137,10 @@ def _module_proxy(module: types.ModuleType, name: str, submodules: dict) -> type
             continue
         if isinstance(value, types.ModuleType):
             if attr in submodules:
-                proxy.__dict__[attr] = submodules[attr]
+                attrs[attr] = submodules[attr]
             continue
-        proxy.__dict__[attr] = value
-    return proxy
+        attrs[attr] = value
+    return _read_only(name, getattr(module, "__doc__", None), attrs)
 
 
 def _build_numpy_proxy():
@@ -159,27 +159,34 @@ def _build_numpy_proxy():
     return numpy, _module_proxy(numpy, "numpy", subs), subs
 
 
-def _clone(module: types.ModuleType) -> types.ModuleType:
-    """A fresh module object with ``module``'s public attributes."""
-    copy = types.ModuleType(module.__name__, module.__doc__)
-    copy.__dict__.update({k: v for k, v in module.__dict__.items() if not k.startswith("_")})
-    return copy
-
-
-def _fresh_env(np_template: types.ModuleType, sub_templates: dict) -> dict:
-    """The globals for one predicate: fresh math and numpy proxies and builtins, so a
-    function that rebinds ``math.pi`` or ``np.isclose`` changes nothing for the next one."""
-    subs = {name: _clone(mod) for name, mod in sub_templates.items()}
-    np_proxy = _clone(np_template)
-    np_proxy.__dict__.update({name: mod for name, mod in subs.items() if name in np_template.__dict__})
-    math_proxy = _clone(math)
+def _make_env(np_proxy, np_subs) -> dict:
+    """The globals template every predicate's scope is copied from."""
+    math_proxy = _read_only("math", math.__doc__, {k: v for k, v in vars(math).items() if not k.startswith("_")})
     return {
-        "__builtins__": _make_builtins(np_proxy, subs, math_proxy),
+        "__builtins__": _make_builtins(np_proxy, np_subs, math_proxy),
         "__name__": "grounding",
         "math": math_proxy,
         "np": np_proxy,
         "numpy": np_proxy,
     }
+
+
+class _ReadOnlyModule(types.ModuleType):
+    """A module object whose attributes cannot be rebound, so a function that assigns
+    ``math.pi = 3`` or ``np.isclose = ...`` changes nothing for the functions after it
+    (the static check refuses such assignments too)."""
+
+    def __setattr__(self, name, value):
+        raise AttributeError(f"module {self.__name__!r} is read-only in grounding functions")
+
+    def __delattr__(self, name):
+        raise AttributeError(f"module {self.__name__!r} is read-only in grounding functions")
+
+
+def _read_only(name: str, doc, attrs: dict) -> _ReadOnlyModule:
+    module = _ReadOnlyModule(name, doc)
+    module.__dict__.update(attrs)  # the instance dict, bypassing __setattr__
+    return module
 
 
 def _make_builtins(np_proxy, np_subs, math_proxy):
@@ -258,7 +265,11 @@ def _error(kind: str, message: str, line=None) -> dict:
     return {"kind": kind, "message": message, "line": line}
 
 
-def _run_job(job: dict, state, state_blob: bytes, budget: float, scope: dict, memory_mb: int):
+# Compiled sources: the same functions are evaluated on state after state.
+_compiled: dict = {}
+
+
+def _run_job(job: dict, state, state_blob: bytes, budget: float, env: dict, memory_mb: int):
     """Evaluate one predicate over all its calls. Returns ``(values, error)``: a string of
     '0'/'1' per call, or an error dict (and then no values)."""
     pred, fname, source = job["pred"], job["fname"], job["source"]
@@ -267,10 +278,16 @@ def _run_job(job: dict, state, state_blob: bytes, budget: float, scope: dict, me
     current = None  # the call being evaluated, for messages
     try:
         try:
-            code = compile(source, filename, "exec", dont_inherit=True)
+            code = _compiled.get((filename, source))
+            if code is None:
+                code = compile(source, filename, "exec", dont_inherit=True)
+                if len(_compiled) > 512:
+                    _compiled.clear()
+                _compiled[(filename, source)] = code
         except (SyntaxError, ValueError) as exc:
             line = getattr(exc, "lineno", None)
             return None, _error("syntax", f"{type(exc).__name__}: {getattr(exc, 'msg', exc)}{_where(source, line)}", line)
+        scope = dict(env)  # a fresh namespace per predicate; the modules in it are read-only
         np_bool = scope["np"].bool_
         out = []
         _arm(budget)
@@ -451,6 +468,7 @@ def main(argv: list[str]) -> int:
     stdin = sys.stdin.buffer
 
     numpy, np_proxy, np_subs = _build_numpy_proxy()
+    env = _make_env(np_proxy, np_subs)
     # numpy warnings (division by zero, nan comparisons) would only flood stderr.
     warnings.simplefilter("ignore")
     numpy.seterr(all="ignore")
@@ -482,7 +500,7 @@ def main(argv: list[str]) -> int:
         recycle = _set_cpu_budget(budget * max(len(jobs), 1) + 5)
         for job in jobs:
             send({"start": job["pred"]})
-            values, error = _run_job(job, state, state_blob, budget, _fresh_env(np_proxy, np_subs), memory_mb)
+            values, error = _run_job(job, state, state_blob, budget, env, memory_mb)
             numpy.seterr(all="ignore")  # undo np.seterr(...) a function may have called
             if error is not None and error["kind"] == "memory":
                 gc.collect()  # give the memory back before the next predicate

@@ -7,6 +7,7 @@ with exit code 2; anything else is a bug and keeps its traceback.
 from __future__ import annotations
 
 import json
+import os
 import sys
 
 import click
@@ -94,6 +95,11 @@ def compose(spec: str, tasks: tuple[str, ...], sets: tuple[str, ...], run_dir: s
         system.close()
     if quiet:
         click.echo(f"{result.solved}/{len(result.results)} tasks solved; run in {result.run.run_dir}")
+    store = system.spec.climb.store
+    if system.spec.method == "climb" and store and system.spec.climb.continual:
+        where = store.replace("{run_dir}", result.run.run_dir)
+        if os.path.isdir(where):
+            click.echo(f"world model: {where}  (read it with: climb-cli model show {where})")
     if result.solved < len(result.results):
         sys.exit(1)
 

@@ -119,19 +119,21 @@ def _finish(task: Task, session: LLMSession, ep: _Episode | None, success: bool,
         llm_calls=session.calls,
         usage=session.usage,
         timings=timings,
+        scripted=session.scripted,
     )
 
 
 # --------------------------------------------------------------------------- start
 
 
-def _store(system):
+def _store(system, run: RunContext):
     cfg = system.spec.climb
     if not cfg.store or not cfg.continual:
         return None  # the no-saving baseline starts every task from nothing
     from climb_core.store import ModelStore
 
-    return ModelStore(cfg.store)
+    # "{run_dir}" keeps a run's model beside its log, so that a demo starts afresh.
+    return ModelStore(cfg.store.replace("{run_dir}", run.run_dir))
 
 
 def _start(system, run: RunContext, task: Task, session: LLMSession) -> _Episode:
@@ -140,7 +142,7 @@ def _start(system, run: RunContext, task: Task, session: LLMSession) -> _Episode
     state = perception.perceive(observation)
     objects = tuple(env.objects())
     ctx = ModuleContext(system.suite.domain_description, tuple(system.skills.skills()), task.text, objects)
-    store = _store(system)
+    store = _store(system, run)
     prior = store.load() if store is not None and store.exists() else None
     if prior is not None:
         system.host.hook.model_updated(run=run, task=task, domain=prior.domain, predicates=prior.predicates, reason="loaded")
@@ -232,7 +234,7 @@ def _numbered(plan: Plan) -> str:
 
 
 def _save(ep: _Episode) -> None:
-    store = _store(ep.system)
+    store = _store(ep.system, ep.run)
     if store is None:
         return
     saved = store.save(ep.model, ep.task.id, note=f"solved {ep.task.id}")

@@ -6,6 +6,7 @@ them for the duration of one run.
 
 from __future__ import annotations
 
+import difflib
 import enum
 import json
 import time
@@ -98,9 +99,22 @@ class RunLog:
         self.write("run_finished", solved=solved, tasks=len(results))
 
 
+def domain_changes(old: str, new: str) -> list[str]:
+    """The lines a domain gained (``+``) and lost (``-``), without context."""
+    return [
+        line.rstrip()
+        for line in difflib.unified_diff(old.splitlines(), new.splitlines(), lineterm="", n=0)
+        if line[:1] in "+-" and not line.startswith(("+++", "---"))
+    ]
+
+
 class ConsoleReporter:
-    """Prints a run's progress for a person: one line per task, and with ``verbose``
-    every plan, action, discrepancy and model change."""
+    """Prints a run's progress for a person.
+
+    By default: each task's start and end, every model call (saying when the reply was
+    scripted), every plan, failed action, discrepancy and model change. ``verbose``
+    adds every executed action and the whole task text.
+    """
 
     def __init__(self, verbose: bool = False, echo=click.echo) -> None:
         self.verbose = verbose
@@ -108,6 +122,9 @@ class ConsoleReporter:
         self._index = 0
         self._total = 0
         self._start = 0.0
+        self._scripted = 0
+        self._calls = 0
+        self._domain = ""
 
     def _say(self, text: str, **style: Any) -> None:
         self.echo(click.style(text, **style) if style else text)
@@ -120,45 +137,50 @@ class ConsoleReporter:
     @hookimpl
     def task_started(self, run, task, index):
         self._index = index
-        if self.verbose:
-            self._say(f"[{index + 1}/{self._total}] {task.id}: {task.text[:160]}{'...' if len(task.text) > 160 else ''}")
+        if run.method != "known-domain" or self.verbose:
+            text = task.text if self.verbose or len(task.text) <= 160 else task.text[:157] + "..."
+            self._say(f"[{index + 1}/{self._total}] {task.id}: {text}")
 
     @hookimpl
     def llm_called(self, run, task, request, response):
-        if self.verbose:
-            label = "scripted reply" if response.scripted else f"model {response.model}"
-            self._say(f"    llm  {request.module or 'call'}: {label}, {response.usage.total_tokens} tokens", fg="cyan")
+        self._calls += 1
+        self._scripted += bool(response.scripted)
+        label = "scripted reply (a fixture, not a model)" if response.scripted else f"{response.model}, {response.usage.total_tokens} tokens"
+        self._say(f"    llm   {request.module or 'call'}: {label}", fg="cyan")
 
     @hookimpl
     def plan_found(self, run, task, rollout, result, validation):
-        if not self.verbose:
+        if run.method == "known-domain" and not self.verbose and result.solved:
             return
         if result.solved:
-            verdict = "" if validation is None else (" (valid)" if validation.valid else f" (invalid: {validation.reason})")
-            self._say(f"    plan rollout {rollout}: {len(result.plan)} actions by {result.planner} in {result.time_s:.2f}s{verdict}")
+            verdict = "" if validation is None else (" (valid in the model)" if validation.valid else f" (invalid: {validation.reason})")
+            self._say(f"    plan  rollout {rollout}: {len(result.plan)} actions by {result.planner} in {result.time_s:.2f}s{verdict}")
         else:
-            self._say(f"    plan rollout {rollout}: {result.status.value} - {result.message}", fg="yellow")
+            self._say(f"    plan  rollout {rollout}: {result.status.value} - {result.message}", fg="yellow")
 
     @hookimpl
     def action_executed(self, run, task, step, action, outcome):
-        if self.verbose:
-            mark = "ok" if outcome.ok else f"FAILED: {outcome.message}"
-            self._say(f"      {step + 1:>3}. {action}  {mark}", fg=None if outcome.ok else "red")
+        if not outcome.ok:
+            self._say(f"      {step + 1:>3}. {action}  FAILED: {outcome.message}", fg="red")
+        elif self.verbose:
+            self._say(f"      {step + 1:>3}. {action}  ok")
 
     @hookimpl
     def discrepancy_found(self, run, task, rollout, discrepancy):
-        if self.verbose:
-            self._say(f"    discrepancy after step {discrepancy.step + 1} {discrepancy.action}: {discrepancy.message}", fg="magenta")
+        self._say(f"    discrepancy at step {discrepancy.step + 1} {discrepancy.action}: {discrepancy.message}", fg="magenta")
 
     @hookimpl
     def model_updated(self, run, task, domain, predicates, reason):
-        if self.verbose:
-            self._say(f"    world model {reason} ({len(predicates or ())} predicates)", fg="blue")
+        self._say(f"    model {reason} ({len(predicates or ())} predicates)", fg="blue")
+        if reason == "repaired" and self._domain:
+            for line in domain_changes(self._domain, domain)[:12]:
+                self._say(f"          {line}", fg="green" if line.startswith("+") else "red")
+        self._domain = domain
 
     @hookimpl
     def task_finished(self, run, task, result):
         mark = click.style("solved", fg="green") if result.success else click.style("failed", fg="red")
-        extra = f", {result.llm_calls} model calls" if result.llm_calls else ""
+        extra = f", {result.llm_calls} model call{'s' if result.llm_calls != 1 else ''}" if result.llm_calls else ""
         why = "" if result.success else f" - {result.reason}"
         self.echo(f"[{self._index + 1}/{self._total}] {task.id}: {mark} ({len(result.steps)} actions, "
                   f"{result.rollouts} rollout{'s' if result.rollouts != 1 else ''}{extra}, {result.time_s:.2f}s){why}")
@@ -168,3 +190,70 @@ class ConsoleReporter:
         solved = sum(r.success for r in results)
         elapsed = time.perf_counter() - self._start
         self._say(f"{solved}/{len(results)} tasks solved in {elapsed:.1f}s; log and results in {run.run_dir}", bold=True)
+        if self._scripted:
+            self._say(f"note: {self._scripted} of {self._calls} model replies were scripted fixtures written by hand, "
+                      "not a language model's output", fg="yellow")
+
+
+class TranscriptWriter:
+    """Writes ``transcript.md``: the run as a person reads it, every prompt and reply,
+    plan, failure and model change in order. Scripted replies are labelled so."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._fh = open(self.path, "w", encoding="utf-8")
+        self._domain = ""
+
+    def _w(self, text: str = "") -> None:
+        self._fh.write(text + "\n")
+        self._fh.flush()
+
+    def close(self) -> None:
+        """Close the file."""
+        self._fh.close()
+
+    @hookimpl
+    def run_started(self, run, spec):
+        self._w(f"# Run {run.name}\n\nMethod `{run.method}`, {run.task_count} task(s). Directory `{run.run_dir}`.\n")
+
+    @hookimpl
+    def task_started(self, run, task, index):
+        self._w(f"## Task {task.id}\n\n> {task.text}\n")
+
+    @hookimpl
+    def llm_called(self, run, task, request, response):
+        who = "**scripted reply** (a fixture written by hand, not a language model)" if response.scripted else \
+            f"reply from `{response.model}` ({response.usage.total_tokens} tokens)"
+        prompt = request.messages[-1].content if request.messages else ""
+        self._w(f"### Model call: `{request.module}`: {who}\n")
+        self._w(f"<details><summary>prompt ({len(request.messages)} message(s))</summary>\n\n````\n{prompt}\n````\n</details>\n")
+        self._w(f"````\n{response.text}\n````\n")
+
+    @hookimpl
+    def plan_found(self, run, task, rollout, result, validation):
+        if result.solved:
+            self._w(f"### Rollout {rollout}: plan of {len(result.plan)} actions ({result.planner}, {result.time_s:.2f} s)\n")
+            self._w("```\n" + "\n".join(f"{i + 1}. {a}" for i, a in enumerate(result.plan.actions)) + "\n```\n")
+        else:
+            self._w(f"### Rollout {rollout}: no plan ({result.status.value}): {result.message}\n")
+
+    @hookimpl
+    def action_executed(self, run, task, step, action, outcome):
+        self._w(f"- step {step + 1} `{action}`: {'ok' if outcome.ok else 'FAILED: ' + outcome.message}")
+
+    @hookimpl
+    def discrepancy_found(self, run, task, rollout, discrepancy):
+        self._w(f"\n**Discrepancy** at step {discrepancy.step + 1} `{discrepancy.action}`: {discrepancy.message}\n")
+
+    @hookimpl
+    def model_updated(self, run, task, domain, predicates, reason):
+        self._w(f"\n**World model {reason}** ({len(predicates or ())} predicates).")
+        if self._domain and domain != self._domain:
+            self._w("\n```diff\n" + "\n".join(domain_changes(self._domain, domain)) + "\n```")
+        self._domain = domain
+        self._w()
+
+    @hookimpl
+    def task_finished(self, run, task, result):
+        self._w(f"\n**Task {task.id} {'solved' if result.success else 'failed'}** after {result.rollouts} rollout(s), "
+                f"{result.llm_calls} model call(s): {result.reason}\n")

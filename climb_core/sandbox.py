@@ -505,7 +505,11 @@ class GroundingSandbox:
         tuples to evaluate it on. Functions failing :meth:`check` are not sent; a
         predicate in ``calls`` without a function, or whose parameters do not fit its
         tuples, gets a ``definition`` error. Each predicate's failure is reported on its
-        own; the others still get values.
+        own; the others still get values. Each predicate has ``timeout_s`` for its module
+        code and all its calls together.
+
+        Raises :class:`SandboxError` only if the worker cannot be started at all, and
+        ``TypeError`` if ``state`` holds something that is not JSON-like.
         """
         # Every function given is checked, also those without calls this time.
         errors: dict[str, GroundingError] = self.check(functions)

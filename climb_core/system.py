@@ -194,7 +194,7 @@ class System:
         :param log: write the JSON-lines run log and results into the run directory.
         """
         from climb_core.methods import method_function
-        from climb_core.reporting import RunLog, to_jsonable
+        from climb_core.reporting import RunLog, TranscriptWriter, to_jsonable
 
         tasks = self.tasks(task_ids)
         directory = Path(run_dir) if run_dir else _new_run_dir(self.spec.run_dir, self.spec.name)
@@ -203,6 +203,8 @@ class System:
         observers = []
         if log:
             observers.append(RunLog(directory / "run.jsonl"))
+            if self.spec.method != "known-domain":
+                observers.append(TranscriptWriter(directory / "transcript.md"))
             (directory / "spec.json").write_text(json.dumps(self.spec.raw, indent=2, default=str))
         if reporter is not None:
             observers.append(reporter)

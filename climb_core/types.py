@@ -323,6 +323,8 @@ class TaskResult:
     usage: TokenUsage = TokenUsage()
     time_s: float = 0.0
     timings: Mapping[str, float] = attrs.field(factory=dict, converter=_frozen_mapping)
+    #: True when some model reply of the task was a scripted fixture, not a model's output.
+    scripted: bool = False
 
 
 # --------------------------------------------------------------------------- world models

@@ -410,6 +410,17 @@ def test_even_an_escape_to_os_cannot_create_a_file(sandbox, tmp_path):
     assert not target.exists()
 
 
+def test_a_function_cannot_change_math_or_numpy_for_the_next(sandbox):
+    rebind = "import math\nimport numpy as np\ndef p(state):\n    math.pi = 3\n    return True\n"
+    assert sandbox.check({"p": rebind})["p"].kind == "forbidden"
+    ev = sandbox._evaluate_unchecked({"p": rebind}, {}, {"p": [()]})
+    assert ev.errors["p"].kind == "runtime" and "read-only" in ev.errors["p"].message and ev.errors["p"].line == 4
+    raises = "import numpy as np\ndef q(state):\n    np.seterr(all='raise')\n    return True\n"
+    after = "import math\nimport numpy as np\ndef r(state):\n    return math.pi > 3.1 and bool(np.isnan(np.float64(0) / 0))\n"
+    ev = sandbox.evaluate({"q": raises, "r": after}, {}, {"q": [()], "r": [()]})
+    assert ev.ok and ev.values == {("q", ()): True, ("r", ()): True}
+
+
 def test_a_worker_that_dies_is_reported_as_crash_and_replaced(sandbox):
     killer = ESCAPE.replace('fd = os.open(state["path"], os.O_WRONLY | os.O_CREAT)', "os.kill(os.getpid(), 9)")
     sandbox.evaluate({"holding": HOLDING}, {"gripper": {"holding": "a"}}, {"holding": [("a",)]})
@@ -439,7 +450,7 @@ def test_close_stops_the_worker_and_the_next_call_starts_one():
     sb.evaluate({"holding": HOLDING}, {"gripper": {"holding": "a"}}, {"holding": [("a",)]})
     pid = sb.worker_pid
     sb.close()
-    assert sb.worker_pid is None and not os.path.exists(f"/proc/{pid}/status") or "zombie" in open(f"/proc/{pid}/status").read()
+    assert sb.worker_pid is None and not os.path.exists(f"/proc/{pid}")
     assert sb.evaluate({"holding": HOLDING}, {"gripper": {"holding": "a"}}, {"holding": [("a",)]}).ok
     sb.__del__()
     del sb  # a second finalization is harmless
