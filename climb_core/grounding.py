@@ -15,15 +15,18 @@ from climb_core.types import Predicate
 
 
 def grounding_calls(domain: str, problem: str, predicates: Iterable[Predicate]) -> dict[str, list[tuple[str, ...]]]:
-    """Every object tuple each predicate is to be evaluated on, by the problem's types."""
+    """Every object tuple each predicate is to be evaluated on, by its parameters' types.
+
+    The predicate need not be in the domain yet (a predicate update invents it before
+    the repair writes it in); a type the problem does not know ranges over every object.
+    """
     up_problem = parse_problem(domain, problem)
-    fluents = {f.name: f for f in up_problem.fluents}
+    types = {t.name: t for t in up_problem.user_types}
+    everything = [o.name for o in up_problem.all_objects]
     calls = {}
     for pred in predicates:
-        fluent = fluents.get(pred.name)
-        if fluent is None:
-            continue
-        pools = [[o.name for o in up_problem.objects(p.type)] for p in fluent.signature]
+        pools = [[o.name for o in up_problem.objects(types[p.type])] if p.type in types else everything
+                 for p in pred.parameters]
         calls[pred.name] = [tuple(c) for c in itertools.product(*pools)]
     return calls
 

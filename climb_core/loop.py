@@ -263,6 +263,8 @@ def _repair(ep: _Episode, failure: str) -> None:
     if ep.last_plan is not None:  # a plan ran (or was rejected): ask what the model missed
         update = update_predicates(ep.session, ep.ctx, ep.model, ep.problem, ep.last_plan, failure, before_text, after_text)
         new_predicates = update.predicates
+        if ep.continuous and new_predicates:
+            new_predicates = _ground(ep, new_predicates)
     gen: Generation = repair_plan(ep.session, ep.ctx, ep.model, ep.problem, failure, new_predicates, current)
     ep.problem = gen.problem
     ep.set_model(WorldModel(gen.domain, gen.predicates), "repaired")
@@ -271,18 +273,25 @@ def _repair(ep: _Episode, failure: str) -> None:
         _rebase(ep)
 
 
-def _ground_missing(ep: _Episode) -> None:
-    """Write grounding functions for the model's predicates that have none."""
-    todo = [p for p in ep.model.predicates if not p.grounding]
-    if not todo:
-        return
+def _ground(ep: _Episode, predicates: tuple[Predicate, ...]) -> tuple[Predicate, ...]:
+    """``predicates`` with grounding functions the model wrote and the sandbox ran on
+    the current state without error."""
     grounder = Grounder(ep.system.sandbox())
 
     def test(sources):
-        return grounder.test(ep.model.domain, ep.problem, ep.model.predicates, sources, ep.state)
+        return grounder.test(ep.model.domain, ep.problem, predicates, sources, ep.state)
 
-    sources = ground_predicates(ep.session, ep.ctx, todo, [p for p in ep.model.predicates if p.grounding], ep.state, test)
-    preds = tuple(attrs.evolve(p, grounding=sources.get(p.name, p.grounding)) for p in ep.model.predicates)
+    sources = ground_predicates(ep.session, ep.ctx, predicates, [p for p in ep.model.predicates if p.grounding], ep.state, test)
+    return tuple(attrs.evolve(p, grounding=sources[p.name]) for p in predicates)
+
+
+def _ground_missing(ep: _Episode) -> None:
+    """Write grounding functions for the model's predicates that have none."""
+    todo = tuple(p for p in ep.model.predicates if not p.grounding)
+    if not todo:
+        return
+    grounded = {p.name: p.grounding for p in _ground(ep, todo)}
+    preds = tuple(attrs.evolve(p, grounding=grounded.get(p.name, p.grounding)) for p in ep.model.predicates)
     ep.set_model(attrs.evolve(ep.model, predicates=preds), "grounded")
 
 

@@ -249,7 +249,8 @@ def repair_plan(session: LLMSession, ctx: ModuleContext, model: WorldModel, prob
         domain = find_pddl(reply, "domain") or model.domain
         new_problem = require_pddl(reply, "problem")
         _check_generation(ctx, domain, new_problem)
-        return Generation(domain, new_problem, merge_predicates(domain, new_predicates, model.predicates))
+        # New predicates come grounded when the world has continuous state: keep that.
+        return Generation(domain, new_problem, merge_predicates(domain, new_predicates, (*model.predicates, *new_predicates)))
 
     return session.ask("plan_repair", [Message("user", prompt)], parse,
                        "the repaired domain and the current problem in two ```pddl blocks")
@@ -269,12 +270,15 @@ def ground_predicates(session: LLMSession, ctx: ModuleContext, predicates: Seque
                     existing="\n".join(f"```python\n{p.grounding.strip()}\n```" for p in existing if p.grounding) or "(none)",
                     predicates=predicates_text(predicates))
 
+    from climb_core.sandbox import function_name
+
     def parse(reply: str) -> dict[str, str]:
-        sources = python_functions(reply)
-        missing = [n for n in wanted if n not in sources]
+        found = python_functions(reply)
+        # A predicate "on-table" is written as the Python function on_table.
+        missing = [n for n in wanted if function_name(n) not in found]
         if missing:
-            raise ReplyError(f"the reply has no function for {', '.join(missing)}: write def NAME(state, ...) for each")
-        sources = {n: sources[n] for n in wanted}
+            raise ReplyError("the reply has no function for " + ", ".join(f"{n} (def {function_name(n)}(state, ...))" for n in missing))
+        sources = {n: found[function_name(n)] for n in wanted}
         errors = test(sources)
         if errors:
             raise ReplyError("these functions failed when run on the current state:\n"

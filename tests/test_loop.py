@@ -1,0 +1,329 @@
+"""The CLIMB loop, branch by branch, with scripted model replies and real planners,
+validators, logical worlds, the sandbox and the store.
+
+Every reply here is a fixture written for the test; the tests assert on what the
+modules sent (the prompts carry the failure and the state) and on what was stored.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+from climb_core.store import ModelStore
+from climb_core.system import compose
+
+sys.path.insert(0, str(Path(__file__).parent))
+from tabletop import GROUNDING, TabletopPlugin  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+DEMO = [json.loads(line) for line in (REPO / "specs" / "fixtures" / "demo-offline.jsonl").read_text().splitlines()]
+FLAWED_REPLY, UPDATE_REPLY, REPAIR_REPLY, REUSE_P02, REUSE_P03 = (d["text"] for d in DEMO)
+
+
+def fence(lang: str, body: str) -> str:
+    return f"```{lang}\n{body.strip()}\n```"
+
+
+def pddl_blocks(text: str) -> list[str]:
+    from climb_core.replies import code_blocks
+
+    return [body for lang, body in code_blocks(text) if lang == "pddl"]
+
+
+FLAWED_DOMAIN, P01 = pddl_blocks(FLAWED_REPLY)
+FIXED_DOMAIN, P01_NOW = pddl_blocks(REPAIR_REPLY)
+
+
+def spec(tmp_path, replies, tasks=("p01",), **climb):
+    return {
+        "name": "loop-test",
+        "suite": {"backend": "blocksworld", "count": 20},  # the demo fixture is written for the default suite
+        "environment": "logical",
+        "planner": {"backend": "fast-downward", "timeout_s": 30},
+        "llm": {"backend": "replay", "mode": "scripted", "replies": list(replies)},
+        "method": "climb",
+        "tasks": list(tasks),
+        "run_dir": str(tmp_path / "runs"),
+        "climb": {"store": str(tmp_path / "store"), **climb},
+    }
+
+
+def run(tmp_path, replies, tasks=("p01",), **climb):
+    system = compose(spec(tmp_path, replies, tasks, **climb))
+    try:
+        result = system.run(run_dir=str(tmp_path / "run"))
+    finally:
+        system.close()
+    return result, [json.loads(line) for line in (tmp_path / "run" / "run.jsonl").read_text().splitlines()]
+
+
+def prompts(log, module):
+    return [e["request"]["messages"][-1]["content"] for e in log if e["event"] == "llm_called" and e["module"] == module]
+
+
+# --------------------------------------------------------------------------- the main story
+
+
+def test_failure_at_a_step_is_repaired_and_the_model_carries_to_the_next_task(tmp_path):
+    result, log = run(tmp_path, [d["text"] for d in DEMO[:4]], tasks=("p01", "p02"))
+    first, second = result.results
+    assert first.success and first.rollouts == 2 and first.llm_calls == 3
+    assert second.success and second.rollouts == 1 and second.llm_calls == 1
+    assert first.scripted and second.scripted
+    # The failure went to the predicate update and the repair, with the state.
+    update = prompts(log, "predicate_update")[0]
+    assert "(pickup b2)" in update and "(clear b2) did not hold" in update
+    assert "(on b3 b2)" in update  # the model's predicted state before the failing step
+    repair = prompts(log, "plan_repair")[0]
+    assert "step 3 of the plan" in repair and "(unstack b1 b3)" in repair and "(putdown b1)" in repair
+    # The second task's generation got the stored model as its prior.
+    generation = prompts(log, "domain_problem_generation")
+    assert "learned on earlier tasks" not in generation[0]
+    assert "learned on earlier tasks" in generation[1] and "(clear ?ob) (handempty)" in generation[1]
+    # The store holds the repaired model, tagged with each task.
+    store = ModelStore(tmp_path / "store")
+    assert [v.task for v in store.versions()] == ["p01", "p02"]
+    assert "(ontable ?ob) (clear ?ob) (handempty)" in store.load().domain
+    assert [p.name for p in store.load().predicates] == ["on", "ontable", "clear", "holding", "handempty"]
+    events = [e["event"] for e in log]
+    assert events.count("discrepancy_found") == 1
+    assert {"run_started", "task_started", "llm_called", "plan_found", "action_executed", "discrepancy_found",
+            "model_updated", "task_finished", "run_finished"} <= set(events)
+
+
+def test_no_saving_baseline_starts_each_task_afresh(tmp_path):
+    p02_fresh = FLAWED_REPLY.replace(P01.strip(), pddl_blocks(REUSE_P02)[1].strip()).replace(FLAWED_DOMAIN.strip(), FIXED_DOMAIN.strip())
+    result, log = run(tmp_path, [d["text"] for d in DEMO[:3]] + [p02_fresh], tasks=("p01", "p02"), continual=False)
+    assert [r.success for r in result.results] == [True, True]
+    assert all("learned on earlier tasks" not in p for p in prompts(log, "domain_problem_generation"))
+    assert not (tmp_path / "store").exists()
+
+
+# --------------------------------------------------------------------------- planner outcomes
+
+
+def test_unsolvable_problem_goes_to_plan_repair(tmp_path):
+    no_on = FIXED_DOMAIN.replace("(:effect (and (on ?ob ?underob) ", "(:effect (and ")
+    no_on = no_on.replace(":effect (and (on ?ob ?underob) (clear ?ob)", ":effect (and (clear ?ob)")
+    assert no_on != FIXED_DOMAIN
+    first = "A model.\n" + fence("pddl", no_on) + "\n" + fence("pddl", P01)
+    fixed = "Stack now puts the block on the other.\n" + fence("pddl", FIXED_DOMAIN) + "\n" + fence("pddl", P01)
+    result, log = run(tmp_path, [first, fixed])
+    assert result.results[0].success and result.results[0].rollouts == 2
+    repair = prompts(log, "plan_repair")[0]
+    assert "found no plan (unsolvable)" in repair
+    assert prompts(log, "predicate_update") == []  # nothing ran, so nothing to learn from a state
+
+
+def test_planner_timeout_ends_the_task_with_the_reason(tmp_path):
+    good = "Model.\n" + fence("pddl", FIXED_DOMAIN) + "\n" + fence("pddl", P01)
+    s = spec(tmp_path, [good], max_rollouts=1)
+    s["planner"]["timeout_s"] = 0.001
+    system = compose(s)
+    result = system.run(run_dir=str(tmp_path / "run"))
+    assert not result.results[0].success
+    assert "timeout" in result.results[0].reason and "1 rollout" in result.results[0].reason
+    assert not ModelStore(tmp_path / "store").exists()
+
+
+# --------------------------------------------------------------------------- bad model output
+
+
+def test_pddl_errors_are_fed_back_and_fixed(tmp_path):
+    broken = "Model.\n" + fence("pddl", FIXED_DOMAIN.replace("(handempty))", "(handempty)", 1)) + "\n" + fence("pddl", P01)
+    undeclared = "Model.\n" + fence("pddl", FIXED_DOMAIN.replace("(holding ?ob) (clear ?underob)", "(grasped ?ob) (clear ?underob)")) + "\n" + fence("pddl", P01)
+    not_a_skill = "Model.\n" + fence("pddl", FIXED_DOMAIN.replace(":action putdown", ":action place")) + "\n" + fence("pddl", P01)
+    good = "Model.\n" + fence("pddl", FIXED_DOMAIN) + "\n" + fence("pddl", P01)
+    result, log = run(tmp_path, [broken, undeclared, not_a_skill, good], max_fix_attempts=3)
+    assert result.results[0].success and result.results[0].llm_calls == 4
+    asks = [e["request"]["messages"] for e in log if e["event"] == "llm_called"]
+    feedback = [m[-1]["content"] for m in asks[1:]]
+    assert "never closed" in feedback[0] and "domain line" in feedback[0]
+    assert "'grasped', which :predicates does not declare" in feedback[1]
+    assert "'place' is not a skill of the robot" in feedback[2]
+    # the conversation keeps the model's earlier reply, so it can fix it
+    assert asks[1][1]["role"] == "assistant"
+
+
+def test_goal_over_an_unknown_object_is_fed_back(tmp_path):
+    wrong = "Model.\n" + fence("pddl", FIXED_DOMAIN) + "\n" + fence("pddl", P01.replace("(:goal (on b2 b3))", "(:goal (on b2 b9))"))
+    good = "Model.\n" + fence("pddl", FIXED_DOMAIN) + "\n" + fence("pddl", P01)
+    result, log = run(tmp_path, [wrong, good])
+    assert result.results[0].success
+    assert "names object 'b9', which :objects does not declare" in prompts(log, "domain_problem_generation")[1]
+
+
+def test_unparseable_replies_end_the_task_cleanly_and_keep_the_store(tmp_path):
+    # A first task stores a model; the second gets nothing but prose.
+    result, _ = run(tmp_path, [d["text"] for d in DEMO[:3]] + ["I would rather not."] * 4, tasks=("p01", "p02"),
+                    max_fix_attempts=3)
+    ok, bad = result.results
+    assert ok.success and not bad.success
+    assert "no usable reply after 4 attempts" in bad.reason and "no PDDL problem" in bad.reason
+    assert ModelStore(tmp_path / "store").load().task == "p01"  # the store still loads its last good version
+
+
+def test_budget_reached_ends_the_task_saying_which(tmp_path):
+    result, _ = run(tmp_path, [d["text"] for d in DEMO[:3]], max_llm_calls=2)
+    assert not result.results[0].success
+    assert "budget reached" in result.results[0].reason and "2 model calls" in result.results[0].reason
+    assert not ModelStore(tmp_path / "store").exists()
+
+
+def test_the_replay_miss_of_a_missing_reply_ends_the_task_cleanly(tmp_path):
+    result, _ = run(tmp_path, [DEMO[0]["text"]])  # the script ends before the predicate update
+    assert not result.results[0].success
+    assert "language model failed" in result.results[0].reason
+
+
+# --------------------------------------------------------------------------- continuous state and grounding
+
+
+TABLE_DOMAIN = FLAWED_DOMAIN.replace("(define (domain blocks)", "(define (domain tabletop)")
+FREE_DOMAIN = (
+    FIXED_DOMAIN.replace("(define (domain blocks)", "(define (domain tabletop)")
+    .replace("(handempty))                 ; the hand holds nothing", "(handempty)\n    (free ?x - block))")
+    .replace("(and (ontable ?ob) (clear ?ob) (handempty))", "(and (ontable ?ob) (free ?ob) (handempty))")
+    .replace("(not (holding ?ob)) (not (clear ?underob))))", "(not (holding ?ob)) (not (clear ?underob)) (not (free ?underob))))")
+    .replace("(clear ?underob) (not (on ?ob ?underob))", "(clear ?underob) (free ?underob) (not (on ?ob ?underob))")
+)
+T01 = """(define (problem t01) (:domain tabletop) (:objects b1 b2 b3 - block)
+  (:init (on b1 b3) (on b3 b2) (ontable b2) (clear b1) (handempty))
+  (:goal (on b2 b3)))"""
+
+
+def grounding_reply(names, broken=None, bad_source=None):
+    sources = [bad_source if n == broken else GROUNDING[n] for n in names]
+    return "Here are the functions.\n" + fence("python", "\n\n".join(sources))
+
+
+def table_spec(tmp_path, replies, **climb):
+    return {
+        "name": "tabletop",
+        "suite": "tabletop",
+        "environment": "tabletop",
+        "planner": {"backend": "fast-downward", "timeout_s": 30},
+        "llm": {"backend": "replay", "mode": "scripted", "replies": list(replies)},
+        "method": "climb",
+        "tasks": ["t01"],
+        "climb": {"store": str(tmp_path / "store"), "sandbox_timeout_s": 0.5, **climb},
+    }
+
+
+@pytest.fixture
+def tabletop(fresh_host):
+    return fresh_host(TabletopPlugin())
+
+
+BASE = ["on", "ontable", "clear", "holding", "handempty"]
+
+
+def test_continuous_world_discrepancy_invents_and_grounds_a_predicate(tmp_path, tabletop):
+    replies = [
+        "Model.\n" + fence("pddl", TABLE_DOMAIN) + "\n" + fence("pddl", T01),
+        grounding_reply(BASE, broken="on", bad_source="def on(state, x, y):\n    return state[x]['pose'][2] > state[y]['pose'][2]\n"),
+        grounding_reply(BASE),
+        "Lifting b2 dropped b3, which stood on it: b2 had something on it. A new predicate says so.\n"
+        + fence("json", json.dumps([{"name": "free", "parameters": [{"name": "x", "type": "block"}],
+                                     "description": "no block stands on x", "change": "add"}])),
+        grounding_reply(["free"]),
+        "Pick up only free blocks.\n" + fence("pddl", FREE_DOMAIN) + "\n" + fence("pddl", T01),
+    ]
+    system = compose(table_spec(tmp_path, replies), host=tabletop)
+    try:
+        result = system.run(run_dir=str(tmp_path / "run"))
+    finally:
+        system.close()
+    task = result.results[0]
+    assert task.success, task.reason
+    assert task.rollouts == 2 and task.llm_calls == 6
+    log = [json.loads(line) for line in (tmp_path / "run" / "run.jsonl").read_text().splitlines()]
+    # The broken grounding function's error went back to the model, with its line.
+    grounding = [e for e in log if e["event"] == "llm_called" and e["module"] == "predicate_grounding"]
+    assert "KeyError" in grounding[1]["request"]["messages"][-1]["content"]
+    assert "'pose'" in grounding[1]["request"]["messages"][-1]["content"]
+    # The discrepancy is the world's, found by grounding functions on the perceived state.
+    disc = next(e for e in log if e["event"] == "discrepancy_found")["discrepancy"]
+    assert disc["action"] == {"name": "pickup", "args": ["b2"]}
+    assert "(on b3 b2)" in disc["missing"] and "(ontable b3)" in disc["unexpected"]
+    update = prompts(log, "predicate_update")[0]
+    assert '"position"' in update  # the perceived state went to the model
+    # The repaired problem started from the world as it was then: b2 held, b1 and b3 on the table.
+    second_plan = [e for e in log if e["event"] == "plan_found"][1]["result"]["plan"]["actions"]
+    assert second_plan == [{"name": "stack", "args": ["b2", "b3"]}]
+    stored = ModelStore(tmp_path / "store").load()
+    assert stored.predicate("free").grounding.startswith("def free(state, x)")
+    assert stored.predicate("free").description == "no block stands on x"
+    assert all(p.grounding for p in stored.predicates)
+
+
+def test_grounding_function_that_loops_is_contained_and_regenerated(tmp_path, tabletop):
+    looping = "def holding(state, x):\n    while True:\n        pass\n"
+    replies = [
+        "Model.\n" + fence("pddl", FREE_DOMAIN) + "\n" + fence("pddl", T01),
+        grounding_reply(BASE + ["free"], broken="holding", bad_source=looping),
+        grounding_reply(BASE + ["free"]),
+    ]
+    system = compose(table_spec(tmp_path, replies), host=tabletop)
+    try:
+        result = system.run(run_dir=str(tmp_path / "run"))
+    finally:
+        system.close()
+    assert result.results[0].success and result.results[0].rollouts == 1
+    log = [json.loads(line) for line in (tmp_path / "run" / "run.jsonl").read_text().splitlines()]
+    # The re-ask is the third call: it carries the timeout of the looping function.
+    feedback = [e for e in log if e["event"] == "llm_called"][2]["request"]["messages"][-1]["content"]
+    assert "holding: timeout" in feedback
+
+
+def test_grounding_that_never_works_fails_the_task_cleanly(tmp_path, tabletop):
+    bad = grounding_reply(BASE + ["free"], broken="on", bad_source="def on(state, x, y):\n    import os\n    return True\n")
+    replies = ["Model.\n" + fence("pddl", FREE_DOMAIN) + "\n" + fence("pddl", T01)] + [bad] * 2
+    system = compose(table_spec(tmp_path, replies, max_fix_attempts=1), host=tabletop)
+    try:
+        result = system.run(run_dir=str(tmp_path / "run"))
+    finally:
+        system.close()
+    assert not result.results[0].success
+    assert "predicate_grounding: no usable reply after 2 attempts" in result.results[0].reason
+    assert "import os" in result.results[0].reason or "forbidden" in result.results[0].reason
+
+
+# --------------------------------------------------------------------------- the LLM-Plan baseline
+
+
+def test_llm_plan_baseline_executes_the_models_plan(tmp_path):
+    s = spec(tmp_path, ["```plan\n(unstack b1 b3)\n(putdown b1)\n(unstack b3 b2)\n(putdown b3)\n(pickup b2)\n(stack b2 b3)\n```"])
+    s["method"] = "llm-plan"
+    result = compose(s).run(run_dir=str(tmp_path / "run"))
+    assert result.results[0].success and len(result.results[0].steps) == 6
+
+
+def test_llm_plan_baseline_scores_a_wrong_plan_as_failed(tmp_path):
+    s = spec(tmp_path, ["1. pickup(b2)\n2. stack(b2, b3)"])
+    s["method"] = "llm-plan"
+    result = compose(s).run(run_dir=str(tmp_path / "run"))
+    assert not result.results[0].success
+    assert "step 1 failed" in result.results[0].reason and "(clear b2) did not hold" in result.results[0].reason
+
+
+# --------------------------------------------------------------------------- over HTTP
+
+
+def test_the_same_loop_runs_over_http_through_litellm(tmp_path):
+    from climb_litellm.testing import OpenAICompatibleServer
+
+    with OpenAICompatibleServer([d["text"] for d in DEMO[:3]]) as server:
+        s = spec(tmp_path, [])
+        s["llm"] = {"backend": "litellm", "model": "openai/test-model", "api_base": server.url, "retries": 0, "timeout_s": 20}
+        system = compose(s)
+        result = system.run(run_dir=str(tmp_path / "run"))
+        assert len(server.requests) == 3
+    task = result.results[0]
+    assert task.success and task.rollouts == 2 and task.llm_calls == 3 and not task.scripted
+    assert task.usage.total_tokens > 0
+    assert "(clear b2) did not hold" in server.requests[1].body["messages"][-1]["content"]
