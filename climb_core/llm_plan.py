@@ -3,7 +3,7 @@ planner; the plan is executed in the environment and scored like any other."""
 
 from __future__ import annotations
 
-from climb_core.errors import BudgetExceeded, LLMError
+from climb_core.errors import BudgetExceeded, LLMConfigurationError, LLMConnectionError, LLMError
 from climb_core.execution import execute_plan
 from climb_core.llm import LLMSession, ModuleFailed
 from climb_core.modules import ModuleContext, write_plan
@@ -20,6 +20,8 @@ def run_llm_plan(system, run: RunContext, task: Task) -> TaskResult:
                         tuple(system.environment.objects()))
     try:
         plan = write_plan(session, ctx)
+    except (LLMConfigurationError, LLMConnectionError):
+        raise  # the run stops: no task can go on without the model
     except (BudgetExceeded, ModuleFailed, LLMError) as exc:
         return TaskResult(task.id, False, "llm-plan", rollouts=0, reason=exc.message, llm_calls=session.calls,
                           usage=session.usage, scripted=session.scripted, timings={"llm": session.time_s})

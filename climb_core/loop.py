@@ -25,7 +25,7 @@ from typing import Any, Mapping
 
 import attrs
 
-from climb_core.errors import BudgetExceeded, ClimbError, LLMError, PDDLError
+from climb_core.errors import BudgetExceeded, ClimbError, LLMConfigurationError, LLMConnectionError, LLMError, PDDLError
 from climb_core.execution import execute_plan
 from climb_core.grounding import Grounder, atom_predicate, rebase_init
 from climb_core.llm import LLMSession, ModuleFailed
@@ -101,6 +101,8 @@ def run_climb(system, run: RunContext, task: Task) -> TaskResult:
         return _finish(task, session, episode, False, rollouts, f"budget reached: {exc.message}")
     except ModuleFailed as exc:
         return _finish(task, session, episode, False, rollouts, exc.message)
+    except (LLMConfigurationError, LLMConnectionError):
+        raise  # not this task's fault: the run stops (System.run) with the message
     except LLMError as exc:
         return _finish(task, session, episode, False, rollouts, f"the language model failed: {exc.message}")
 

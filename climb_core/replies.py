@@ -26,20 +26,21 @@ def code_blocks(text: str) -> list[tuple[str, str]]:
 
 
 def _balanced_from(text: str, start: int) -> str | None:
-    depth = 0
-    for i in range(start, len(text)):
+    depth, i = 0, start
+    while i < len(text):
         ch = text[i]
-        if ch == ";":  # a PDDL comment may hold parentheses
+        if ch == ";":  # a PDDL comment may hold parentheses: skip to the end of its line
             nl = text.find("\n", i)
             if nl == -1:
-                break
-            continue
-        if ch == "(":
+                return None
+            i = nl
+        elif ch == "(":
             depth += 1
         elif ch == ")":
             depth -= 1
             if depth == 0:
                 return text[start : i + 1]
+        i += 1
     return None
 
 

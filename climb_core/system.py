@@ -19,7 +19,15 @@ from typing import Any, Callable, Mapping, Sequence
 import attrs
 
 from climb_core.contracts import check_contract
-from climb_core.errors import ClimbError, ContractError, PDDLError, SpecError, UnknownComponentError
+from climb_core.errors import (
+    ClimbError,
+    ContractError,
+    LLMConfigurationError,
+    LLMConnectionError,
+    PDDLError,
+    SpecError,
+    UnknownComponentError,
+)
 from climb_core.plugins import PluginHost, did_you_mean, get_host
 from climb_core.spec import ComponentSpec, Spec, check_value, load_spec
 from climb_core.types import RunContext, Task, TaskResult
@@ -219,6 +227,11 @@ class System:
                 start = time.perf_counter()
                 try:
                     result = method(self, run, task)
+                except (LLMConfigurationError, LLMConnectionError):
+                    # No task can go on without the model: stop the run; the finished
+                    # tasks' results are already on disk.
+                    self.host.hook.run_finished(run=run, results=results)
+                    raise
                 except (PDDLError, ClimbError) as exc:
                     # A task that cannot go on ends as a failure with its reason; the
                     # run goes on with the next task.

@@ -47,10 +47,13 @@ def _import_litellm() -> Any:
     global _litellm
     with _import_lock:
         if _litellm is None:
-            # Without this, importing litellm fetches its model cost map from GitHub:
-            # offline that is a delay and a warning on every run. setdefault keeps a
-            # user's own choice.
+            # Without this, importing litellm fetches its model cost map over the
+            # network: offline that is a delay and a warning on every run. setdefault
+            # keeps a user's own choice.
             os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
+            # litellm's default mode reads a .env file from the working directory; a run
+            # should take its keys from the environment it was started in.
+            os.environ.setdefault("LITELLM_MODE", "PRODUCTION")
             import litellm
 
             litellm.suppress_debug_info = True  # no "Give Feedback / Provider List" banners
@@ -117,6 +120,9 @@ class LiteLLMBackend:
             raise LLMConfigurationError(f"litellm backend: retries must be 0 or more, not {self.retries}")
         if self.timeout_s <= 0:
             raise LLMConfigurationError(f"litellm backend: timeout_s must be positive, not {self.timeout_s}")
+        # Fail when the system is composed, not at the first task: a missing key or an
+        # unknown provider is a setting to fix, and says which.
+        self.check_configuration()
 
     @property
     def model_name(self) -> str:
