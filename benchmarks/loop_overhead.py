@@ -159,7 +159,7 @@ def one_run(run_dir: str):
 
 
 def part_a(quick: bool, repeats: int) -> None:
-    log("== (a) CLIMB loop overhead, offline (replay backend, scripted fixture) ==")
+    log("== (a) CLIMB loop overhead, offline (replay backend, the demo cassette) ==")
     scratch = Path(tempfile.mkdtemp(prefix="climb-bench-loop-"))
     try:
         log("warm-up run (imports, first planner process) ...")
@@ -346,7 +346,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=None, help="runs of the demo in (a) (default 3, quick 1)")
     parser.add_argument("--evaluations", type=int, default=None, help="later evaluations in (b) (default 20, quick 10)")
     args = parser.parse_args(argv)
-    os.chdir(ROOT)
+    # Fast Downward's driver writes its output.sas into the current folder and deletes it
+    # after the search: two planner runs in one folder (a test suite running beside this
+    # script) clobber each other's file and come back "unsolvable". Work in a folder of our own.
+    workdir = tempfile.mkdtemp(prefix="climb-bench-cwd-")
+    os.chdir(workdir)
     start = time.perf_counter()
     log(f"loop_overhead: {'quick' if args.quick else 'full'} mode, {os.cpu_count()} CPUs, Python {sys.version.split()[0]}")
     log()
@@ -355,6 +359,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.part in ("b", "both"):
         part_b(args.quick, args.evaluations or (10 if args.quick else 20))
     log(f"total {time.perf_counter() - start:.1f} s")
+    os.chdir(ROOT)
+    shutil.rmtree(workdir, ignore_errors=True)
     return 0
 
 

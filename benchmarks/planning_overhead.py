@@ -12,7 +12,8 @@
       in the bare time because the pipeline parses too).
 
     Both are warmed up first (imports, the first Fast Downward process). Each task is
-    measured ``--repeats`` times per side, alternating, and the median is kept. Before
+    measured ``--repeats`` times per side, alternating which goes first, and the median is kept
+    (a bare solve that returns no plan is retried and reported). Before
     every pipeline measurement the problem-parse cache (``climb_core.pddl.parse_problem``)
     is cleared, so the pipeline parses the task afresh as the bare side does (the
     domain-only parse stays cached, as it does across the tasks of a real run).
@@ -33,7 +34,7 @@
 
 Run (from the repository root, in the dev venv)::
 
-    python benchmarks/planning_overhead.py            # full: about 2-4 minutes on 2 cores
+    python benchmarks/planning_overhead.py            # full: about 2 minutes on 2 cores
     python benchmarks/planning_overhead.py --quick    # smoke run for CI: well under a minute
     python benchmarks/planning_overhead.py --part a   # only (a); --part b only (b)
 
@@ -123,13 +124,15 @@ def part_a(quick: bool, repeats: int) -> float | None:
     log(header)
     log("-" * len(header))
     ratios: list[float] = []
+    bare_failures: list = []
     tot_pipe = tot_bare = 0.0
     for task in tasks:
         pipe_times, bare_times = [], []
         phases: dict[str, list[float]] = {"planning": [], "validation": [], "execution": []}
         notes = []
         steps = 0
-        for _ in range(repeats):
+        def measure_pipeline():
+            nonlocal steps
             climb_core.pddl.parse_problem.cache_clear()  # parse the task afresh, like the bare side
             start = time.perf_counter()
             run = system.run(task_ids=[task.id], run_dir=scratch, log=False)
@@ -139,13 +142,25 @@ def part_a(quick: bool, repeats: int) -> float | None:
             for key, values in phases.items():
                 values.append(result.timings.get(key, 0.0))
             if not result.success and not any(n.startswith("pipeline") for n in notes):
-                notes.append("pipeline failed: " + result.reason[:60])
+                notes.append("pipeline failed: " + result.reason[:80])
 
-            start = time.perf_counter()
-            bare = bare_solve(domain, task.problem_pddl, timeout_s)
-            bare_times.append(time.perf_counter() - start)
-            if bare.plan is None and not any(n.startswith("bare") for n in notes):
-                notes.append(f"bare: no plan ({bare.status.name})")
+        def measure_bare():
+            for _ in range(3):  # a solve without a plan is not a time to compare: retry it
+                start = time.perf_counter()
+                bare = bare_solve(domain, task.problem_pddl, timeout_s)
+                elapsed = time.perf_counter() - start
+                if bare.plan is not None:
+                    bare_times.append(elapsed)
+                    return
+                notes.append(f"bare: no plan ({bare.status.name}) in {elapsed:.2f} s, retried")
+                bare_failures.append((task.id, bare))
+
+        for i in range(repeats):  # alternate which side goes first
+            for measure in ((measure_pipeline, measure_bare) if i % 2 == 0 else (measure_bare, measure_pipeline)):
+                measure()
+        if not bare_times:
+            log(f"{task.id:<6} bare unified-planning found no plan in {repeats} x 3 tries; skipped")
+            continue
         pipe, bare_s = statistics.median(pipe_times), statistics.median(bare_times)
         ratio = pipe / bare_s
         ratios.append(ratio)
@@ -155,6 +170,9 @@ def part_a(quick: bool, repeats: int) -> float | None:
         log(f"{task.id:<6}{blocks_of(task.problem_pddl):>7}{steps:>7}{pipe:>12.3f}{bare_s:>10.3f}{ratio:>8.2f}"
             f"{ph['planning']:>8.3f}{ph['validation']:>8.3f}{ph['execution']:>8.3f}  {'; '.join(notes)}")
     log("-" * len(header))
+    for task_id, bare in bare_failures:
+        out = " | ".join(m.message.strip()[-300:].replace("\n", " / ") for m in bare.log_messages or [] if m.message.strip())
+        log(f"bare solve of {task_id} returned {bare.status.name} without a plan; Fast Downward said: {out or '(nothing)'}")
     median_ratio = statistics.median(ratios)
     log(f"sum: pipeline {tot_pipe:.2f} s, bare {tot_bare:.2f} s, ratio of sums {tot_pipe / tot_bare:.2f}")
     log(f"ratio min {min(ratios):.2f}, max {max(ratios):.2f}")
@@ -235,7 +253,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     repeats = args.repeats or (1 if args.quick else 3)
     timeout_s = args.timeout or (10.0 if args.quick else 60.0)
-    os.chdir(ROOT)
+    # Fast Downward's driver writes its output.sas into the current folder and deletes it
+    # after the search: two planner runs in one folder (a test suite running beside this
+    # script) clobber each other's file and come back "unsolvable". Work in a folder of our own.
+    workdir = tempfile.mkdtemp(prefix="climb-bench-cwd-")
+    os.chdir(workdir)
     start = time.perf_counter()
     log(f"planning_overhead: {'quick' if args.quick else 'full'} mode, {os.cpu_count()} CPUs, Python {sys.version.split()[0]}")
     log()
@@ -244,6 +266,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.part in ("b", "both"):
         part_b(args.quick, repeats, timeout_s, QUICK_SIZES if args.quick else SIZES)
     log(f"total {time.perf_counter() - start:.1f} s")
+    os.chdir(ROOT)
+    shutil.rmtree(workdir, ignore_errors=True)
     return 0
 
 

@@ -8,8 +8,10 @@ numpy, then locks itself down with OS limits *before* it reads any function:
 * ``RLIMIT_AS``: address space capped at what it uses now plus ``memory_mb``;
 * ``RLIMIT_NOFILE``: no descriptor beyond the ones already open, so no file or socket
   can be opened (stdin, stdout, stderr and the reply pipe stay usable);
-* ``RLIMIT_FSIZE`` 0 (no file writes), ``RLIMIT_CORE`` 0, ``RLIMIT_NPROC`` 0 where the OS
-  enforces it (not for root), and ``RLIMIT_CPU`` (per request soft limit, lifetime hard cap).
+* ``RLIMIT_FSIZE`` 0 (no file writes), ``RLIMIT_CORE`` 0, ``RLIMIT_NPROC`` 0 (no new
+  processes), and ``RLIMIT_CPU`` (per request soft limit, lifetime hard cap);
+* when started as root: ``chroot`` into its own empty working directory and ``setuid``
+  to ``nobody`` (root ignores ``RLIMIT_NPROC`` and may rename or delete any file).
 
 Each function then runs with a small whitelist of builtins, an ``__import__`` that only
 hands out ``math`` and a numpy proxy without numpy's file IO, and a wall-clock timer
@@ -426,7 +428,42 @@ def _lockdown(memory_mb: int, keep_fds: set[int]) -> dict:
     # New descriptors take the lowest free number; with every number below the limit in
     # use, open(), socket() and pipe() all fail with EMFILE.
     _set_limit(limits, "RLIMIT_NOFILE", max(keep_fds) + 1)
+    _drop_root(limits)
     return limits
+
+
+#: Who the worker becomes when it was started as root (``nobody`` on most systems).
+UNPRIVILEGED_ID = 65534
+
+
+def _drop_root(limits: dict) -> None:
+    """When started as root: confine the worker to its own empty directory and become an
+    unprivileged user.
+
+    The descriptor limit stops open() and socket(), but calls that need no descriptor
+    (mkdir, rename, unlink, chmod, kill, fork, system) would still act with root's
+    rights; and root is exempt from ``RLIMIT_NPROC``. After ``chroot`` into the worker's
+    working directory (an empty temp directory the parent made) and ``setuid(nobody)``,
+    the host's files are out of sight, signals to other users' processes fail, and the
+    process limit of 0 holds, so fork bombs fail at the first fork.
+    """
+    if not hasattr(os, "geteuid") or os.geteuid() != 0:
+        limits["chroot"] = limits["uid"] = "not needed: not root"
+        return
+    try:
+        os.chroot(".")
+        os.chdir("/")
+        limits["chroot"] = True
+    except OSError as exc:
+        limits["chroot"] = f"not set: {exc}"
+    try:
+        if hasattr(os, "setgroups"):
+            os.setgroups([])
+        os.setgid(UNPRIVILEGED_ID)
+        os.setuid(UNPRIVILEGED_ID)
+        limits["uid"] = os.getuid()
+    except OSError as exc:
+        limits["uid"] = f"not set: {exc}"
 
 
 def _set_cpu_budget(seconds: float) -> bool:

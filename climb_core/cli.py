@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+from pathlib import Path
 
 import click
 
@@ -102,6 +103,72 @@ def compose(spec: str, tasks: tuple[str, ...], sets: tuple[str, ...], run_dir: s
             click.echo(f"world model: {where}  (read it with: climb-cli model show {where})")
     if result.solved < len(result.results):
         sys.exit(1)
+
+
+# --------------------------------------------------------------------------- eval, report, cache
+
+
+def _split(values: tuple[str, ...]) -> list[str]:
+    return [v.strip() for item in values for v in item.split(",") if v.strip()]
+
+
+@cli.command("eval")
+@click.argument("spec", type=click.Path(dir_okay=False))
+@click.option("--methods", "methods", multiple=True, metavar="M[,M...]",
+              help="llm-plan, climb-zero-shot, climb-few-shot, climb-continual (default: all).")
+@click.option("--suites", "suites", multiple=True, metavar="S[,S...]",
+              help="Installed task suites or folders of domain.pddl/pNN.pddl (default: the spec's suite).")
+@click.option("--repeats", default=1, show_default=True, type=click.IntRange(min=1), help="Runs of each task.")
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Results directory (resumed if it exists).")
+@click.option("--jobs", default=1, show_default=True, type=click.IntRange(min=1), help="Worker processes.")
+@click.option("--executor", type=click.Choice(["local", "ray"]), default="local", show_default=True)
+@click.option("--address", default=None, help="Ray cluster address (with --executor ray); default: a local Ray instance.")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="Override a spec setting.")
+@click.option("--no-cache", is_flag=True, help="Do not answer repeated model requests from OUT/cache.")
+def eval_command(spec, methods, suites, repeats, out, jobs, executor, address, sets, no_cache):
+    """Run a sweep of methods x suites x tasks x repeats; results in OUT/results.jsonl."""
+    from climb_core.evaluation import DEFAULT_METHODS, run_eval
+
+    def progress(p):
+        click.echo(p.line(), err=True)
+
+    summary = run_eval(spec, methods=_split(methods) or list(DEFAULT_METHODS), suites=_split(suites) or None,
+                       repeats=repeats, out=out, jobs=jobs, executor=executor, address=address,
+                       overrides=_parse_sets(sets), cache=not no_cache, progress=progress)
+    click.echo(f"{summary.units} units ({summary.skipped} already done), {summary.rows} results in {summary.out}/results.jsonl")
+    for failure in summary.failed:
+        click.secho(f"unit failed: {failure}", fg="red", err=True)
+    click.echo(f"report: climb-cli report {summary.out}")
+    if summary.failed:
+        sys.exit(1)
+
+
+@cli.command("report")
+@click.argument("directory", type=click.Path(file_okay=False, exists=True))
+@click.option("--no-cost", is_flag=True, help="Do not price tokens with litellm's price table.")
+def report_command(directory, no_cost):
+    """Write report.md, table.csv and PNG plots for an evaluation directory."""
+    from climb_core.report import write_report
+
+    paths = write_report(directory, with_cost=not no_cost)
+    for name, path in paths.items():
+        click.echo(f"{name:<20} {path}")
+    click.echo((Path(paths["report"]).read_text().split("## Cost per cell")[0]).strip())
+
+
+@cli.group("cache")
+def cache_group():
+    """The disk cache of model exchanges an evaluation keeps."""
+
+
+@cache_group.command("export")
+@click.argument("directory", type=click.Path(file_okay=False, exists=True))
+@click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="The cassette to write (JSON lines).")
+def cache_export(directory, out):
+    """Write every cached exchange as a replay cassette (llm: {backend: replay, cassette: OUT})."""
+    from climb_core.cache import export_cassette
+
+    click.echo(f"{export_cassette(directory, out)} exchanges written to {out}")
 
 
 from climb_core.model_cli import model  # noqa: E402  (defined beside the store it reads)

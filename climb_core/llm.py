@@ -33,6 +33,7 @@ class LLMSession:
         self.usage = TokenUsage()
         self.time_s = 0.0
         self.scripted = False
+        self.cached_calls = 0
 
     def complete(self, module: str, messages: list[Message]) -> LLMResponse:
         """One call, within the budget; raises :class:`BudgetExceeded` when it is spent."""
@@ -49,6 +50,7 @@ class LLMSession:
         self.calls += 1
         self.usage = self.usage + response.usage
         self.scripted = self.scripted or response.scripted
+        self.cached_calls += bool(response.cached)
         self.hook.llm_called(run=self.run, task=self.task, request=request, response=response)
         return response
 

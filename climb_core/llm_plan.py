@@ -24,7 +24,7 @@ def run_llm_plan(system, run: RunContext, task: Task) -> TaskResult:
         raise  # the run stops: no task can go on without the model
     except (BudgetExceeded, ModuleFailed, LLMError) as exc:
         return TaskResult(task.id, False, "llm-plan", rollouts=0, reason=exc.message, llm_calls=session.calls,
-                          usage=session.usage, scripted=session.scripted, timings={"llm": session.time_s})
+                          usage=session.usage, scripted=session.scripted, cached_calls=session.cached_calls, timings={"llm": session.time_s})
     done = execute_plan(system, run, task, plan, rollout=1)
     success = system.environment.goal_reached()
     if success:
@@ -34,5 +34,5 @@ def run_llm_plan(system, run: RunContext, task: Task) -> TaskResult:
     else:
         reason = "the plan ran to the end but the goal does not hold"
     return TaskResult(task.id, success, "llm-plan", rollouts=1, steps=done.steps, plan=plan, reason=reason,
-                      llm_calls=session.calls, usage=session.usage, scripted=session.scripted,
+                      llm_calls=session.calls, usage=session.usage, scripted=session.scripted, cached_calls=session.cached_calls,
                       timings={"llm": session.time_s, "execution": done.execution_s, "perception": done.perception_s})

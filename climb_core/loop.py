@@ -121,7 +121,7 @@ def _finish(task: Task, session: LLMSession, ep: _Episode | None, success: bool,
         llm_calls=session.calls,
         usage=session.usage,
         timings=timings,
-        scripted=session.scripted,
+        scripted=session.scripted, cached_calls=session.cached_calls,
     )
 
 

@@ -26,9 +26,11 @@ a logical state in one round trip. Problems come back as :class:`GroundingError`
 values per predicate (kind, message, line within the function's own source) that the
 grounding module feeds back to the language model; they are never raised.
 
-Not a hardened jail: there is no seccomp filter or namespace, and as root
-``RLIMIT_NPROC`` is not enforced. The static check is the main barrier against Python
-level escapes; the OS limits bound what an escape could do.
+Not a hardened jail: there is no seccomp filter or namespace. The static check is the
+main barrier against Python level escapes; the OS limits bound what an escape could do
+(no new descriptors, no file writes, no new processes; started as root, the worker also
+``chroot``s into its empty temp directory and becomes ``nobody``, see ``limits``).
+tests/attacks/ holds the escapes CLIMB is tested against.
 """
 
 from __future__ import annotations

@@ -271,6 +271,8 @@ class LLMResponse:
     backend: str = ""
     scripted: bool = False
     time_s: float = 0.0
+    #: True when the reply came from the disk cache of an earlier identical request.
+    cached: bool = False
 
 
 # --------------------------------------------------------------------------- runs
@@ -325,6 +327,8 @@ class TaskResult:
     timings: Mapping[str, float] = attrs.field(factory=dict, converter=_frozen_mapping)
     #: True when some model reply of the task was a scripted fixture, not a model's output.
     scripted: bool = False
+    #: How many of ``llm_calls`` were answered from the cache, at no cost.
+    cached_calls: int = 0
 
 
 # --------------------------------------------------------------------------- world models

@@ -20,7 +20,10 @@ sys.path.insert(0, str(Path(__file__).parent))
 from tabletop import GROUNDING, TabletopPlugin  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-DEMO = [json.loads(line) for line in (REPO / "specs" / "fixtures" / "demo-offline.jsonl").read_text().splitlines()]
+sys.path.insert(0, str(REPO / "specs" / "fixtures"))
+from build_demo_cassette import FLOWS  # noqa: E402  the demo's hand-written replies
+
+DEMO = [{"text": text} for text in FLOWS["climb-continual"]]
 FLAWED_REPLY, UPDATE_REPLY, REPAIR_REPLY, REUSE_P02, REUSE_P03 = (d["text"] for d in DEMO)
 
 
@@ -96,7 +99,7 @@ def test_failure_at_a_step_is_repaired_and_the_model_carries_to_the_next_task(tm
 
 
 def test_no_saving_baseline_starts_each_task_afresh(tmp_path):
-    p02_fresh = FLAWED_REPLY.replace(P01.strip(), pddl_blocks(REUSE_P02)[1].strip()).replace(FLAWED_DOMAIN.strip(), FIXED_DOMAIN.strip())
+    p02_fresh = FLAWED_REPLY.replace(P01.strip(), pddl_blocks(REUSE_P02)[0].strip()).replace(FLAWED_DOMAIN.strip(), FIXED_DOMAIN.strip())
     result, log = run(tmp_path, [d["text"] for d in DEMO[:3]] + [p02_fresh], tasks=("p01", "p02"), continual=False)
     assert [r.success for r in result.results] == [True, True]
     assert all("learned on earlier tasks" not in p for p in prompts(log, "domain_problem_generation"))
