@@ -1,9 +1,9 @@
 """What the CLIMB loop costs beyond planning and acting, and how fast grounding functions run.
 
 (a) Loop overhead, offline. Runs specs/demo-offline.yaml (the CLIMB loop on p01-p03 of
-    the blocksworld suite; model replies come from the scripted replay fixture, so
-    there is no model latency) composed with ``run_dir`` in a temporary folder, with
-    the run log on as in ``climb-cli compose``. For each task it reads
+    the blocksworld suite; model replies come from the demo's replay cassette,
+    specs/fixtures/demo-offline.jsonl, so there is no model latency), composed with
+    ``run_dir`` in a temporary folder and the run log on, as ``climb-cli compose`` runs. For each task it reads
     ``TaskResult.time_s`` (the task's wall time) and ``TaskResult.timings`` (planning,
     execution, perception, llm). The loop does not time validation nor the world's
     reset and goal check, so the script measures those by wrapping the composed
@@ -15,7 +15,7 @@
         other     = wall - contained - validation - llm      (the loop's own work)
         ratio     = wall / contained
 
-    The scripted fixture is consumed by a run, so each repeat composes afresh; a first
+    Each repeat composes afresh (a replay backend may be consumed by a run); a first
     run is a discarded warm-up (imports, first Fast Downward process). Per repeat the
     ratio of sums over the tasks is taken; the median over ``--repeats`` is reported,
     with the run log's event counts as a cross-check of the rollouts.
@@ -34,7 +34,7 @@
 
 Run (from the repository root, in the dev venv)::
 
-    python benchmarks/loop_overhead.py            # full: 3 repeats, about half a minute
+    python benchmarks/loop_overhead.py            # full: 3 repeats, about 15-25 s
     python benchmarks/loop_overhead.py --quick    # 1 repeat, 10 evaluations (CI smoke run)
     python benchmarks/loop_overhead.py --part a   # only (a); --part b only (b)
 

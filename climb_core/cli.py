@@ -81,7 +81,7 @@ def _parse_sets(values: tuple[str, ...]) -> dict[str, str]:
 @click.option("--task", "tasks", multiple=True, help="Run only this task id (repeatable).")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="Override a spec setting, e.g. planner.backend=pyperplan.")
 @click.option("--run-dir", type=click.Path(file_okay=False), help="Write the run here instead of runs/<timestamp>-<name>.")
-@click.option("-v", "--verbose", is_flag=True, help="Print every plan, action, model call and discrepancy.")
+@click.option("-v", "--verbose", is_flag=True, help="Also print every executed action and the whole task text.")
 @click.option("-q", "--quiet", is_flag=True, help="Print only the summary.")
 def compose(spec: str, tasks: tuple[str, ...], sets: tuple[str, ...], run_dir: str | None, verbose: bool, quiet: bool) -> None:
     """Build the system SPEC describes and run it on the spec's tasks."""

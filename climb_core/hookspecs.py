@@ -196,7 +196,9 @@ def model_updated(run: "RunContext", task: "Task", domain: str, predicates: Any,
     :param task: the task.
     :param domain: the new domain PDDL.
     :param predicates: the model's predicates (a sequence of ``climb_core`` predicate values).
-    :param reason: why it changed: ``"generated"``, ``"repaired"``, ``"loaded"``, ``"saved"``.
+    :param reason: why: ``"loaded"`` (from the store), ``"generated"``, ``"reused"`` (the stored
+        domain kept unchanged), ``"grounded"`` (grounding functions added), ``"repaired"``,
+        ``"saved"`` (written to the store).
     """
 
 

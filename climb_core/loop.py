@@ -188,7 +188,9 @@ def _rollout(ep: _Episode, rollout: int) -> str | None:
     before: dict[str, frozenset[str]] = {}
 
     def check(step, action, observation, state):
-        before["atoms"] = expected.atoms()
+        # Called only after actions the world carried out; a failed action leaves the
+        # model's prediction where it was, which is then the state before it.
+        before["atoms"], before["step"] = expected.atoms(), step
         predicted = expected.apply(action)
         ep.state = state
         if not predicted.ok:
@@ -221,13 +223,14 @@ def _rollout(ep: _Episode, rollout: int) -> str | None:
     # What the model believed before the failing step, and believes now: the repair's
     # problem must start from the world as it is after the executed actions.
     ep.believed = expected.atoms()
-    ep.believed_before = before.get("atoms", ep.believed)
+    found_by_check = done.discrepancy is not None and before.get("step") == done.discrepancy.step
+    ep.believed_before = before["atoms"] if found_by_check else ep.believed
     if done.discrepancy is None:
         return (f"all {len(result.plan)} actions of the plan executed, but the task's goal does not hold in the world; "
                 f"the plan was:\n{_numbered(result.plan)}")
     d = done.discrepancy
     executed = _numbered(Plan(result.plan.actions[: d.step])) or "(none)"
-    return (f"step {d.step + 1} of the plan, {d.action}, failed: {d.message}.\n"
+    return (f"step {d.step + 1} of the plan, {d.action}, went wrong: {d.message}.\n"
             f"The steps before it executed as planned:\n{executed}")
 
 

@@ -59,6 +59,8 @@ def _located(exc: Exception, which: str, text: str) -> PDDLError:
     offending = ""
     if line and 0 < line <= len(text.splitlines()):
         offending = text.splitlines()[line - 1].strip()
+        if len(offending) > 160:  # the message goes back to the model: not a whole huge line
+            offending = offending[:157] + "..."
     where = f" at line {line}" if line else ""
     shown = f": {offending!r}" if offending else ""
     return PDDLError(
@@ -176,6 +178,19 @@ def to_up_plan(problem: "upm.Problem", plan: Plan):
     return SequentialPlan([ground(problem, a) for a in plan.actions])
 
 
+@functools.lru_cache(maxsize=32)
+def _simulator(domain: str, problem: str):
+    """unified-planning's simulator of a parsed problem, shared: it keeps no state of its
+    own (states are values), and building one grounds every action anew, so the world,
+    the validator and the loop's predictions of one task use the same."""
+    from unified_planning.engines.sequential_simulator import UPSequentialSimulator
+
+    try:
+        return UPSequentialSimulator(parse_problem(domain, problem), error_on_failed_checks=False)
+    except Exception as exc:  # pragma: no cover - UP refuses exotic problems
+        raise PDDLError(f"unified-planning cannot simulate this problem: {exc}") from exc
+
+
 class Simulation:
     """A logical state advanced action by action under a domain's semantics.
 
@@ -184,15 +199,8 @@ class Simulation:
     """
 
     def __init__(self, domain: str, problem: str) -> None:
-        from unified_planning.engines.sequential_simulator import UPSequentialSimulator
-
         self.problem = parse_problem(domain, problem)
-        # The simulator checks the problem's own consistency; the domains we simulate
-        # may be model-written, so a failure here is a PDDL error for the caller.
-        try:
-            self._sim = UPSequentialSimulator(self.problem, error_on_failed_checks=False)
-        except Exception as exc:  # pragma: no cover - UP refuses exotic problems
-            raise PDDLError(f"unified-planning cannot simulate this problem: {exc}") from exc
+        self._sim = _simulator(domain, problem)
         self.state = self._sim.get_initial_state()
 
     def apply(self, action: GroundAction) -> ExecutionOutcome:
@@ -246,6 +254,9 @@ def _groundings(problem: "upm.Problem", fluent) -> Iterable[tuple]:
 
 def true_atoms(problem: "upm.Problem", state) -> frozenset[str]:
     """The boolean atoms true in ``state``, as PDDL text."""
+    fast = _true_atoms_from_values(problem, state)
+    if fast is not None:
+        return fast
     em = problem.environment.expression_manager
     atoms = set()
     for fluent in problem.fluents:
@@ -255,4 +266,32 @@ def true_atoms(problem: "upm.Problem", state) -> frozenset[str]:
             node = em.FluentExp(fluent, [em.ObjectExp(o) for o in objs])
             if state.get_value(node).bool_constant_value():
                 atoms.add(f"({' '.join([fluent.name, *(o.name for o in objs)])})")
+    return frozenset(atoms)
+
+
+def _true_atoms_from_values(problem: "upm.Problem", state) -> frozenset[str] | None:
+    """The true atoms read from the values a unified-planning state stores.
+
+    Asking every grounding of every fluent costs the square of the objects for binary
+    predicates, after every action; a ``UPState`` keeps its values as a chain of
+    changes over the initial state, which is read here directly. ``None`` when the
+    state is of another kind or some boolean fluent defaults to true (then the stored
+    values do not list every true atom).
+    """
+    if not hasattr(state, "_values") or not hasattr(state, "_father"):
+        return None
+    for fluent, default in problem.fluents_defaults.items():
+        if fluent.type.is_bool_type() and default.is_true():
+            return None
+    seen: dict = {}
+    node = state
+    while node is not None:
+        for key, value in node._values.items():
+            seen.setdefault(key, value)
+        node = node._father
+    atoms = set()
+    for key, value in seen.items():
+        if value.is_bool_constant() and value.bool_constant_value():
+            args = " ".join(str(a) for a in key.args)
+            atoms.add(f"({key.fluent().name}{' ' + args if args else ''})")
     return frozenset(atoms)

@@ -6,7 +6,11 @@ that is not reached through unified-planning implements ``Planner.solve`` itself
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
+import os
+import tempfile
+import threading
 import time
 import warnings
 
@@ -69,11 +73,29 @@ _STATUS = {
 }
 
 
+#: Held while a solve has the process in its private working directory.
+_CWD_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def _private_cwd():
+    # Fast Downward writes output.sas into the working directory: two solves sharing a
+    # directory (parallel evaluation workers, or two runs) clobber each other's file and
+    # a solvable task comes back "unsolvable". Each solve gets a directory of its own.
+    with _CWD_LOCK, tempfile.TemporaryDirectory(prefix="climb-plan-") as tmp:
+        previous = os.getcwd()
+        os.chdir(tmp)
+        try:
+            yield
+        finally:
+            os.chdir(previous)
+
+
 def _solve_in_process(engine: str, domain: str, problem: str, timeout_s: float | None, params: dict):
     from unified_planning.shortcuts import OneshotPlanner
 
     up_problem = parse_problem(domain, problem)
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), _private_cwd():
         warnings.simplefilter("ignore")  # "does not support timeout": we enforce it ourselves
         with OneshotPlanner(name=engine, params=params or None) as planner:
             result = planner.solve(up_problem, timeout=timeout_s)

@@ -154,7 +154,8 @@ class ConsoleReporter:
             return
         if result.solved:
             verdict = "" if validation is None else (" (valid in the model)" if validation.valid else f" (invalid: {validation.reason})")
-            self._say(f"    plan  rollout {rollout}: {len(result.plan)} actions by {result.planner} in {result.time_s:.2f}s{verdict}")
+            n = len(result.plan)
+            self._say(f"    plan  rollout {rollout}: {n} action{'s' if n != 1 else ''} by {result.planner} in {result.time_s:.2f}s{verdict}")
         else:
             self._say(f"    plan  rollout {rollout}: {result.status.value} - {result.message}", fg="yellow")
 
@@ -167,7 +168,7 @@ class ConsoleReporter:
 
     @hookimpl
     def discrepancy_found(self, run, task, rollout, discrepancy):
-        self._say(f"    discrepancy at step {discrepancy.step + 1} {discrepancy.action}: {discrepancy.message}", fg="magenta")
+        self._say(f"    discrepancy at plan step {discrepancy.step + 1} {discrepancy.action}: {discrepancy.message}", fg="magenta")
 
     @hookimpl
     def model_updated(self, run, task, domain, predicates, reason):
@@ -182,7 +183,8 @@ class ConsoleReporter:
         mark = click.style("solved", fg="green") if result.success else click.style("failed", fg="red")
         extra = f", {result.llm_calls} model call{'s' if result.llm_calls != 1 else ''}" if result.llm_calls else ""
         why = "" if result.success else f" - {result.reason}"
-        self.echo(f"[{self._index + 1}/{self._total}] {task.id}: {mark} ({len(result.steps)} actions, "
+        n = len(result.steps)
+        self.echo(f"[{self._index + 1}/{self._total}] {task.id}: {mark} ({n} action{'s' if n != 1 else ''}, "
                   f"{result.rollouts} rollout{'s' if result.rollouts != 1 else ''}{extra}, {result.time_s:.2f}s){why}")
 
     @hookimpl

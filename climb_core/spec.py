@@ -45,6 +45,8 @@ class ComponentSpec:
     file: str = ""
     line: int | None = None
     setting_lines: Mapping[str, int] = attrs.field(factory=dict)
+    #: Written as a bare name (``planner: fast-downward``), not as a mapping.
+    short: bool = False
 
     def error(self, message: str, key: str | None = None, hint: str = "") -> SpecError:
         """A :class:`SpecError` located at this role, or at one of its settings."""
@@ -182,7 +184,7 @@ def _component(role: str, node: Any, line: int | None, file: str) -> ComponentSp
     kind = ROLES[role][0]
     if isinstance(node, str):
         _expect(bool(node.strip()), "expected a component name", role, line, file)
-        return ComponentSpec(role, kind, node.strip(), {}, file, line)
+        return ComponentSpec(role, kind, node.strip(), {}, file, line, short=True)
     _expect(
         isinstance(node, Mapping),
         f"expected a component name or a mapping with 'backend', not {type(node).__name__}",

@@ -56,7 +56,7 @@ def _resolve_factory(host: PluginHost, cspec: ComponentSpec) -> tuple[Callable[.
     try:
         return host.get(cspec.kind, cspec.backend).factory, cspec.backend
     except UnknownComponentError as exc:
-        raise SpecError(exc.message, path=f"{cspec.role}.backend" if cspec.settings or cspec.line else cspec.role,
+        raise SpecError(exc.message, path=cspec.role if cspec.short or cspec.line is None else f"{cspec.role}.backend",
                         line=cspec.line, file=cspec.file, hint=exc.hint) from None
     except ClimbError as exc:
         raise SpecError(exc.message, path=cspec.role, line=cspec.line, file=cspec.file, hint=exc.hint) from None
@@ -206,7 +206,8 @@ class System:
 
         tasks = self.tasks(task_ids)
         directory = Path(run_dir) if run_dir else _new_run_dir(self.spec.run_dir, self.spec.name)
-        directory.mkdir(parents=True, exist_ok=True)
+        if log or "{run_dir}" in (self.spec.climb.store or ""):
+            directory.mkdir(parents=True, exist_ok=True)
         run = RunContext(self.spec.name, str(directory), self.spec.method, len(tasks))
         observers = []
         if log:
@@ -292,6 +293,9 @@ def compose(spec: Spec | str | os.PathLike | Mapping[str, Any], *, overrides: Ma
     """
     if not isinstance(spec, Spec):
         spec = load_spec(spec, overrides)
+    elif overrides:
+        raise SpecError("overrides apply to a spec being read; this Spec is already validated",
+                        hint="pass the spec's path or mapping with overrides, or call load_spec(source, overrides) first")
     host = host or get_host()
     base = spec.base_dir
     c = spec.components

@@ -1,4 +1,4 @@
-"""The core's plan validator: unified-planning's sequential plan validator."""
+"""The core's plan validator, on unified-planning's sequential simulator."""
 
 from __future__ import annotations
 
@@ -11,36 +11,29 @@ from climb_core.types import Plan, ValidationResult
 
 @attrs.define
 class UPValidator:
-    """Checks a plan with unified-planning's ``sequential_plan_validator``.
+    """Validates a sequential plan as unified-planning's ``sequential_plan_validator``
+    does, step by step with unified-planning's simulator, and says why a plan fails:
+    the first inapplicable step and the conditions that did not hold there, or the
+    goals left unsatisfied.
 
-    When the plan is invalid it names the first inapplicable step and the conditions
-    that did not hold there, or the goals left unsatisfied.
+    The simulator is shared with the world and the loop for the same domain and
+    problem, so validating costs no second grounding of every action.
     """
 
     name = "up"
 
     def validate(self, domain: str, problem: str, plan: Plan) -> ValidationResult:
         """Validate ``plan`` against ``domain`` and ``problem`` (PDDL text)."""
-        from unified_planning.engines.plan_validator import SequentialPlanValidator
-
         try:
-            up_problem = parse_problem(domain, problem)
-            up_plan = to_up_plan(up_problem, plan)
+            to_up_plan(parse_problem(domain, problem), plan)  # every action names a real action and objects
         except PDDLError as exc:
             return ValidationResult(False, None, exc.message, self.name)
-        result = SequentialPlanValidator(environment=up_problem.environment).validate(up_problem, up_plan)
-        if result.status.name == "VALID":
-            return ValidationResult(True, None, "", self.name)
-        if result.inapplicable_action is not None:
-            step = next(i for i, ai in enumerate(up_plan.actions) if ai is result.inapplicable_action)
-            # Replay to the failing step to say which conditions failed, in PDDL words.
-            sim = Simulation(domain, problem)
-            for action in plan.actions[:step]:
-                sim.apply(action)
-            outcome = sim.apply(plan.actions[step])
-            return ValidationResult(False, step, f"step {step + 1}: {outcome.message}", self.name)
         sim = Simulation(domain, problem)
-        for action in plan.actions:
-            sim.apply(action)
-        missing = " ".join(sim.unsatisfied_goals())
-        return ValidationResult(False, None, f"the plan ends without reaching the goal: {missing} do not hold", self.name)
+        for step, action in enumerate(plan.actions):
+            outcome = sim.apply(action)
+            if not outcome.ok:
+                return ValidationResult(False, step, f"step {step + 1}: {outcome.message}", self.name)
+        if not sim.goal_holds():
+            missing = " ".join(sim.unsatisfied_goals())
+            return ValidationResult(False, None, f"the plan ends without reaching the goal: {missing} do not hold", self.name)
+        return ValidationResult(True, None, "", self.name)

@@ -62,3 +62,20 @@ def test_requirements_outside_its_support_are_refused_by_name():
     assert ":durative-actions" in err.value.message and ":numeric-fluents" in err.value.message
     check_requirements("fast-downward", FastDownwardPlanner.supported_requirements,
                        DOMAIN.replace(":strips)", ":adl)"))  # ADL is fine for Fast Downward
+
+
+def test_parallel_solves_in_one_directory_do_not_clobber_each_other(tmp_path, monkeypatch):
+    # Fast Downward writes output.sas into the working directory; every solve must get
+    # its own, or concurrent solves report solvable tasks as unsolvable.
+    import multiprocessing
+
+    monkeypatch.chdir(tmp_path)
+    ctx = multiprocessing.get_context("fork")
+    with ctx.Pool(2) as pool:
+        statuses = pool.map(_solve_tower, [6] * 12)
+    assert statuses == ["solved"] * 12
+    assert list(tmp_path.iterdir()) == []  # nothing left in the shared directory
+
+
+def _solve_tower(n):
+    return FastDownwardPlanner().solve(DOMAIN, tower(n)).status.value

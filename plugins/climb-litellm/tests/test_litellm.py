@@ -135,10 +135,17 @@ def test_unknown_provider_is_a_configuration_error():
 
 
 def test_model_defaults_to_climb_model_then_gpt4o(monkeypatch):
+    monkeypatch.setenv("OPENAI_API_KEY", "sk-test")  # the configuration is checked when built
     assert LiteLLMBackend().model_name == "gpt-4o-2024-08-06"
     monkeypatch.setenv("CLIMB_MODEL", "ollama/llama3.1")
     assert LiteLLMBackend().model_name == "ollama/llama3.1"
     assert LiteLLMBackend(model="openai/x").model_name == "openai/x"
+
+
+def test_building_without_a_key_fails_at_once_saying_what_to_set(monkeypatch):
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    with pytest.raises(LLMConfigurationError, match="OPENAI_API_KEY"):
+        LiteLLMBackend(model="openai/gpt-4o")
 
 
 def test_local_provider_needs_no_key():
@@ -163,12 +170,14 @@ def _run(code: str, **env: str) -> subprocess.CompletedProcess:
 
 
 def test_importing_the_plugin_does_not_import_litellm():
+    # Listing and looking up plugins stays light; building the backend checks its
+    # configuration, which needs litellm, and that happens only when a spec uses it.
     result = _run(
         """
         import sys
         import climb_litellm.plugin
         from climb_core.plugins import PluginHost
-        PluginHost.load().get("llm_backend", "litellm").factory(model="openai/x")
+        PluginHost.load().get("llm_backend", "litellm")
         print("litellm" in sys.modules)
         """
     )
