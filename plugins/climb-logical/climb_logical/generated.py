@@ -8,6 +8,7 @@ problem's PDDL and its natural-language text.
 
 from __future__ import annotations
 
+import functools
 import random
 
 import attrs
@@ -74,19 +75,20 @@ class GeneratedSuite:
     def tasks(self) -> tuple[Task, ...]:
         """The suite's tasks ``p01``, ``p02``, ... in curriculum order (generated once)."""
         if self._tasks is None:
-            master = random.Random(self.seed)
-            self._tasks = tuple(self._task(i, master.randrange(2**31)) for i in range(self.count))
+            self._tasks = _generated(self)
         return self._tasks
 
-    def _task(self, index: int, task_seed: int) -> Task:
-        from climb_core.pddl import Simulation
+    def _generate(self) -> tuple[Task, ...]:
+        master = random.Random(self.seed)
+        return tuple(self._task(i, master.randrange(2**31)) for i in range(self.count))
 
+    def _task(self, index: int, task_seed: int) -> Task:
         rng = random.Random(task_seed)
         width = max(2, len(str(self.count)))
         task_id = f"p{index + 1:0{width}d}"
         for _ in range(_MAX_TRIES):
             problem, text = self._sample(rng, index, task_id)
-            if not Simulation(self.ground_truth_domain, problem).goal_holds():
+            if not _goal_holds_initially(self.ground_truth_domain, problem):
                 return Task(task_id, text, suite=self.name, problem_pddl=problem, seed=task_seed)
         raise ClimbError(  # pragma: no cover - only reachable with degenerate size settings
             f"{self.name} suite: task {task_id} drew a goal that already holds {_MAX_TRIES} times",
@@ -112,3 +114,42 @@ class GeneratedSuite:
     def _size(self, low: int, high: int, index: int) -> int:
         """The curriculum size of task ``index`` (see :func:`spread`)."""
         return spread(low, high, index, self.count)
+
+
+@functools.lru_cache(maxsize=32)
+def _generated_by_settings(cls: type, settings: tuple) -> tuple[Task, ...]:
+    return cls(*settings)._generate()
+
+
+def _generated(suite: "GeneratedSuite") -> tuple[Task, ...]:
+    """The tasks of a suite, generated once per process for each set of settings: the
+    same suite is built several times in a run (planning an evaluation, composing each
+    worker's system), and generation parses every problem."""
+    settings = tuple(getattr(suite, f.name) for f in attrs.fields(type(suite)) if f.init)
+    return _generated_by_settings(type(suite), settings)
+
+
+def _goal_holds_initially(domain: str, problem: str) -> bool:
+    """Whether the problem's goal already holds in its initial state.
+
+    The generated goals are conjunctions of atoms, checked here against the init as
+    text, which costs nothing next to parsing the problem with unified-planning; any
+    other goal is simulated.
+    """
+    from climb_core.checks import SExpr, read_sexpr
+
+    tree = read_sexpr(problem, "problem")
+    sections = {str(s[0]): s for s in tree[2:] if isinstance(s, SExpr) and s}
+    goal = sections[":goal"][1] if len(sections.get(":goal", ())) > 1 else None
+    conjuncts = list(goal[1:]) if isinstance(goal, SExpr) and goal and goal[0] == "and" else [goal]
+
+    def text(atom):
+        return " ".join(str(t) for t in atom)
+
+    if all(isinstance(c, SExpr) and c and all(not isinstance(t, SExpr) for t in c) and c[0] not in ("not", "or")
+           for c in conjuncts):
+        init = {text(a) for a in sections[":init"][1:] if isinstance(a, SExpr)}
+        return all(text(c) in init for c in conjuncts)
+    from climb_core.pddl import Simulation
+
+    return Simulation(domain, problem).goal_holds()

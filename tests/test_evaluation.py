@@ -1,0 +1,167 @@
+"""Evaluation: metrics against hand-computed values, sweeps, resume after a kill, the
+cache, reports, and the Ray executor (on a local Ray instance)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from climb_core.evaluation import EvalRow, read_rows, run_eval
+from climb_core.metrics import cell_metrics, cumulative_rollouts, normal_interval, success_within, wilson_interval
+from climb_core.report import write_report
+
+REPO = Path(__file__).resolve().parents[1]
+DEMO = str(REPO / "specs" / "demo-offline.yaml")
+
+
+def row(task="p01", success=True, rollouts=1, repeat=0, index=0, calls=1, cached=0, method="climb-few-shot", **kw):
+    return EvalRow(method=method, suite="blocksworld", task=task, repeat=repeat, success=success, rollouts=rollouts,
+                   llm_calls=calls, cached_calls=cached, prompt_tokens=kw.get("pt", 10), completion_tokens=kw.get("ct", 5),
+                   scripted=kw.get("scripted", True), model="scripted", time_s=kw.get("t", 1.0),
+                   timings={"llm": 0.1, "planning": 0.5, "execution": 0.2, "perception": 0.0}, reason="", index=index)
+
+
+# --------------------------------------------------------------------------- metrics
+
+
+def test_normal_interval_by_hand():
+    # 7 of 10: p = 0.7, half-width 1.96 * sqrt(0.21 / 10) = 0.28403
+    i = normal_interval(7, 10)
+    assert i.rate == 0.7
+    assert math.isclose(i.low, 0.7 - 0.284026, abs_tol=1e-5) and math.isclose(i.high, 0.7 + 0.284026, abs_tol=1e-5)
+    assert normal_interval(10, 10) == normal_interval(10, 10)
+    assert (normal_interval(10, 10).low, normal_interval(10, 10).high) == (1.0, 1.0)  # the known flaw at p = 1
+    assert normal_interval(0, 0).rate == 0.0
+
+
+def test_wilson_interval_by_hand():
+    # 7 of 10, z = 1.96: centre (0.7 + 0.19208) / 1.38415 = 0.64455; half 0.25651
+    i = wilson_interval(7, 10)
+    assert math.isclose(i.low, 0.39677, abs_tol=1e-4) and math.isclose(i.high, 0.89222, abs_tol=1e-4)
+    # 3 of 3: the upper end is 1, the lower 0.43850
+    j = wilson_interval(3, 3)
+    assert j.high == 1.0 and math.isclose(j.low, 0.43850, abs_tol=1e-4)
+
+
+def test_cell_metrics_by_hand():
+    rows = [row("p01", True, 2, calls=3), row("p02", True, 1, calls=1, cached=1), row("p03", False, 5, calls=9)]
+    c = cell_metrics("climb-few-shot", "blocksworld", rows, with_cost=False)
+    assert (c.n, c.successes) == (3, 2)
+    assert math.isclose(c.mean_rollouts, 8 / 3) and math.isclose(c.mean_llm_calls, 13 / 3)
+    assert c.new_llm_calls == 12 and c.prompt_tokens == 30 and c.completion_tokens == 15
+    assert c.time_s["wall"] == 3.0 and math.isclose(c.time_s["planning"], 1.5)
+    assert c.scripted
+
+
+def test_success_within_rollouts_and_cumulative_rollouts():
+    rows = [row("p01", True, 2, index=0), row("p02", True, 1, index=1), row("p03", False, 5, index=2)]
+    assert [success_within(rows, r) for r in (1, 2, 5)] == [1 / 3, 2 / 3, 2 / 3]
+    reps = rows + [row(t, s, r + 1, repeat=1, index=i) for i, (t, s, r) in enumerate([("p01", True, 2), ("p02", True, 1), ("p03", True, 3)])]
+    assert cumulative_rollouts(rows) == [(1, 2.0), (2, 3.0), (3, 8.0)]
+    assert cumulative_rollouts(reps) == [(1, 2.5), (2, 4.0), (3, 8.5)]  # the mean of 2,3,8 and 3,5,9
+
+
+def test_a_torn_last_line_is_skipped(tmp_path):
+    path = tmp_path / "results.jsonl"
+    import attrs
+
+    path.write_text(json.dumps(attrs.asdict(row())) + "\n" + '{"method": "llm-pl')
+    assert len(read_rows(path)) == 1
+
+
+# --------------------------------------------------------------------------- sweeps
+
+
+def test_sweep_of_every_method_on_the_demo_then_report(tmp_path):
+    seen = []
+    summary = run_eval(DEMO, out=str(tmp_path / "ev"), jobs=2, progress=seen.append)
+    assert summary.units == 10 and not summary.failed
+    rows = read_rows(tmp_path / "ev" / "results.jsonl")
+    by = {(r.method, r.task): r for r in rows}
+    assert len(rows) == 12
+    assert [by[("climb-continual", t)].rollouts for t in ("p01", "p02", "p03")] == [2, 1, 1]
+    assert [by[("climb-few-shot", t)].rollouts for t in ("p01", "p02", "p03")] == [2, 2, 2]
+    assert not any(by[("climb-zero-shot", t)].success for t in ("p01", "p02", "p03"))
+    assert [by[("llm-plan", t)].success for t in ("p01", "p02", "p03")] == [True, True, False]
+    assert all(r.scripted for r in rows)
+    assert seen[-1].done == seen[-1].total == 10
+    paths = write_report(str(tmp_path / "ev"), with_cost=False)
+    report = Path(paths["report"]).read_text()
+    assert "**Scripted.**" in report
+    assert "| blocksworld | 67% [13, 100] (n=3) | 0% [0, 0] (n=3) | 100% [100, 100] (n=3) | 100% [100, 100] (n=3) |" in report
+    for png in ("success_vs_rollouts", "continual"):
+        assert Path(paths[png]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    table = Path(paths["table"]).read_text().splitlines()
+    assert table[0].startswith("method,suite,n,successes,rate")
+    assert any(line.startswith("llm-plan,blocksworld,3,2,0.6667") for line in table)
+
+
+def test_rerun_skips_finished_work_and_the_cache_makes_no_model_calls(tmp_path):
+    out = tmp_path / "ev"
+    run_eval(DEMO, methods=["climb-few-shot"], out=str(out))
+    first = read_rows(out / "results.jsonl")
+    again = run_eval(DEMO, methods=["climb-few-shot"], out=str(out))
+    assert again.skipped == again.units == 3 and len(read_rows(out / "results.jsonl")) == 3
+    (out / "results.jsonl").unlink()  # forget the results, keep the cache
+    run_eval(DEMO, methods=["climb-few-shot"], out=str(out))
+    second = read_rows(out / "results.jsonl")
+    assert sum(r.llm_calls for r in second) == sum(r.llm_calls for r in first) == 9
+    assert all(r.cached_calls == r.llm_calls for r in second)  # every reply from the cache
+    key = lambda rows: sorted((r.task, r.success, r.rollouts) for r in rows)  # noqa: E731
+    assert key(first) == key(second)
+
+
+def test_killed_sweep_finishes_only_what_was_left(tmp_path):
+    out = tmp_path / "ev"
+    cmd = [sys.executable, "-c", "from climb_core.cli import main; main()", "eval", DEMO, "--out", str(out),
+           "--methods", "climb-few-shot,llm-plan"]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(read_rows(out / "results.jsonl")) < 2:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = read_rows(out / "results.jsonl")
+    assert 2 <= len(before) < 6, "the sweep was not killed midway"
+    done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    after = read_rows(out / "results.jsonl")
+    assert len(after) == 6 and len({r.key() for r in after}) == 6  # nothing run twice
+    assert f"({len(before)} already done)" in done.stdout or "already done" in done.stdout
+    assert [r.key() for r in after[: len(before)]] == [r.key() for r in before]
+
+
+def test_cache_exports_as_a_replay_cassette(tmp_path):
+    out = tmp_path / "ev"
+    run_eval(DEMO, methods=["llm-plan"], out=str(out))
+    proc = subprocess.run([sys.executable, "-c", "from climb_core.cli import main; main()", "cache", "export",
+                           str(out / "cache"), "--out", str(tmp_path / "cassette.jsonl")], capture_output=True, text=True)
+    assert proc.returncode == 0 and "3 exchanges" in proc.stdout
+    replay = run_eval(DEMO, methods=["llm-plan"], out=str(tmp_path / "ev2"), cache=False,
+                      overrides={"llm.cassette": json.dumps(str(tmp_path / "cassette.jsonl"))})
+    assert not replay.failed
+    assert [r.success for r in sorted(read_rows(tmp_path / "ev2" / "results.jsonl"), key=lambda r: r.task)] == [True, True, False]
+
+
+def test_unknown_method_and_missing_llm_are_clear_errors(tmp_path):
+    from climb_core.errors import SpecError
+
+    with pytest.raises(SpecError, match="unknown method climb-few"):
+        run_eval(DEMO, methods=["climb-few"], out=str(tmp_path / "ev"))
+
+
+def test_the_ray_executor_gives_the_same_results(tmp_path):
+    # Ray is in requirements-dev.txt: CI runs this on a local Ray instance.
+    local = run_eval(DEMO, methods=["climb-few-shot", "llm-plan"], out=str(tmp_path / "local"))
+    on_ray = run_eval(DEMO, methods=["climb-few-shot", "llm-plan"], out=str(tmp_path / "ray"), executor="ray", jobs=2)
+    assert not local.failed and not on_ray.failed
+    key = lambda d: sorted((r.method, r.task, r.success, r.rollouts, r.llm_calls) for r in read_rows(Path(d) / "results.jsonl"))  # noqa: E731
+    assert key(tmp_path / "local") == key(tmp_path / "ray")
