@@ -38,6 +38,7 @@ import json
 import marshal
 import math
 import os
+import reprlib
 import signal
 import sys
 import types
@@ -267,6 +268,17 @@ def _error(kind: str, message: str, line=None) -> dict:
     return {"kind": kind, "message": message, "line": line}
 
 
+def _short_repr(value) -> str:
+    short = reprlib.Repr()
+    short.maxstring = short.maxother = 60
+    short.maxlist = short.maxtuple = short.maxdict = short.maxset = 6
+    try:
+        shown = short.repr(value)
+    except BaseException:  # a value whose repr fails or runs out of memory
+        shown = f"<a {type(value).__name__}>"
+    return shown if len(shown) <= 60 else shown[:57] + "..."
+
+
 # Compiled sources: the same functions are evaluated on state after state.
 _compiled: dict = {}
 
@@ -289,7 +301,11 @@ def _run_job(job: dict, state, state_blob: bytes, budget: float, env: dict, memo
         except (SyntaxError, ValueError) as exc:
             line = getattr(exc, "lineno", None)
             return None, _error("syntax", f"{type(exc).__name__}: {getattr(exc, 'msg', exc)}{_where(source, line)}", line)
-        scope = dict(env)  # a fresh namespace per predicate; the modules in it are read-only
+        # A fresh namespace per predicate, with its own copy of the builtins, so that a
+        # function rebinding a builtin (``__builtins__["len"] = ...``) cannot change what
+        # the next one sees; the modules in it are read-only.
+        scope = dict(env)
+        scope["__builtins__"] = dict(env["__builtins__"])
         np_bool = scope["np"].bool_
         out = []
         _arm(budget)
@@ -308,8 +324,9 @@ def _run_job(job: dict, state, state_blob: bytes, budget: float, env: dict, memo
                 elif isinstance(result, np_bool):
                     out.append("1" if bool(result) else "0")
                 else:
-                    shown = repr(result)
-                    shown = shown if len(shown) <= 60 else shown[:57] + "..."
+                    # reprlib: a 10-million-item list is shown as [0, 0, ...], not built
+                    # into a gigabyte string first.
+                    shown = _short_repr(result)
                     return None, _error(
                         "bad-return",
                         f"{_call_text(fname, args)} returned {shown} ({type(result).__name__}), expected True or "

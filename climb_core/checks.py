@@ -46,8 +46,22 @@ class Finding:
         return f"{where}: {self.message}"
 
 
+#: Deepest parenthesis nesting read. Real domains nest a dozen levels; the checks walk
+#: expressions recursively, so a reply nested thousands deep is refused here, by line.
+MAX_DEPTH = 100
+
+
+#: Longest finding message: a finding quotes the model's text, which may be huge.
+MAX_MESSAGE = 600
+
+
+def _cut(text: str, limit: int = MAX_MESSAGE) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def read_sexpr(text: str, file: str) -> SExpr:
-    """Read PDDL text into nested lists; unbalanced parentheses are a :class:`PDDLError`."""
+    """Read PDDL text into nested lists; unbalanced parentheses, or nesting deeper than
+    :data:`MAX_DEPTH`, are a :class:`PDDLError`."""
     stack: list[SExpr] = []
     top: SExpr | None = None
     line = 1
@@ -72,6 +86,9 @@ def read_sexpr(text: str, file: str) -> SExpr:
             else:
                 top = expr
             stack.append(expr)
+            if len(stack) > MAX_DEPTH:
+                raise PDDLError(f"{file} line {line}: parentheses nested more than {MAX_DEPTH} deep (opened on lines "
+                                f"{stack[0].line}..{line}); PDDL expressions need only a few levels", line=line)
             i += 1
         elif ch == ")":
             if not stack:
@@ -83,7 +100,7 @@ def read_sexpr(text: str, file: str) -> SExpr:
             while j < n and not text[j].isspace() and text[j] not in "();":
                 j += 1
             if not stack:
-                raise PDDLError(f"{file} line {line}: {text[i:j]!r} outside of any parenthesis", line=line)
+                raise PDDLError(f"{file} line {line}: {_cut(text[i:j], 60)!r} outside of any parenthesis", line=line)
             stack[-1].append(Token(text[i:j].lower(), line))
             i = j
     if stack:
@@ -290,6 +307,11 @@ def check_problem(info: DomainInfo, problem: str, world_objects: Iterable[str] |
 def check_pddl(domain: str, problem: str | None, skills: Sequence[Skill] = (), world_objects: Iterable[str] | None = None) -> list[Finding]:
     """Every finding on a model-written domain (and problem): structure, declarations,
     skills, objects, and finally unified-planning's own parse. Empty means usable."""
+    return [f if len(f.message) <= MAX_MESSAGE else attrs.evolve(f, message=_cut(f.message))
+            for f in _check_pddl(domain, problem, skills, world_objects)]
+
+
+def _check_pddl(domain: str, problem: str | None, skills: Sequence[Skill], world_objects: Iterable[str] | None) -> list[Finding]:
     from climb_core.pddl import check_domain, parse_problem
 
     try:

@@ -171,14 +171,33 @@ def cache_export(directory, out):
     click.echo(f"{export_cassette(directory, out)} exchanges written to {out}")
 
 
+from climb_core.scaffold import plugin  # noqa: E402
+cli.add_command(plugin)
 from climb_core.model_cli import model  # noqa: E402  (defined beside the store it reads)
 
 cli.add_command(model)
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    # A plugin that failed to load is news for the person at the terminal, not a
+    # Python warning with a source line.
+    from climb_core.plugins import PluginLoadWarning
+
+    if issubclass(category, PluginLoadWarning):
+        click.secho(f"warning: {message}", fg="yellow", err=True)
+    else:
+        _default_showwarning(message, category, filename, lineno, file, line)
+
+
 def main() -> None:
     """Entry point of the ``climb-cli`` console script."""
+    import warnings
+
     from climb_core.plugins import get_host
+
+    global _default_showwarning
+    _default_showwarning = warnings.showwarning
+    warnings.showwarning = _show_warning
 
     try:
         host = get_host()

@@ -67,14 +67,16 @@ class LLMSession:
             response = self.complete(module, messages)
             try:
                 return parse(response.text)
+            except BudgetExceeded:
+                raise
             except (ClimbError, PDDLError) as exc:
-                if isinstance(exc, BudgetExceeded):
-                    raise
-                last_error = exc.message if isinstance(exc, ClimbError) else str(exc)
-                messages += [
-                    Message("assistant", response.text),
-                    Message("user", f"Your reply could not be used:\n{last_error}\n\nReply again with {what}, fixing this."),
-                ]
+                last_error = exc.message
+            except Exception as exc:  # a parser's own bug must not escape as an untyped error
+                last_error = f"the reply could not be read ({type(exc).__name__}: {exc})"
+            messages += [
+                Message("assistant", response.text),
+                Message("user", f"Your reply could not be used:\n{last_error}\n\nReply again with {what}, fixing this."),
+            ]
         raise ModuleFailed(f"{module}: no usable reply after {self.max_fix_attempts + 1} attempts; the last problem: {last_error}",
                            hint="see the run log for every prompt and reply")
 

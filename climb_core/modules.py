@@ -103,14 +103,36 @@ def predicates_text(predicates: Iterable[Predicate]) -> str:
 
 
 def _parameters(raw: Any) -> tuple[SkillParameter, ...]:
+    if isinstance(raw, str):  # "?a - block ?b - block", written as one string
+        raw = [" ".join(p) for p in _typed_pairs(raw.split())]
+    elif isinstance(raw, Mapping):  # {"a": "block", "b": "block"}
+        raw = [{"name": k, "type": v} for k, v in raw.items()]
+    elif not isinstance(raw, (list, tuple)):
+        if raw is None:
+            return ()
+        raise ReplyError(f"a predicate's parameters must be a list such as "
+                         f'[{{"name": "x", "type": "block"}}], not {json.dumps(raw)[:100]}')
     params = []
-    for item in raw or []:
+    for item in raw:
         if isinstance(item, Mapping):
             params.append(SkillParameter(str(item.get("name", f"x{len(params)}")).lstrip("?"), str(item.get("type", "object"))))
         elif isinstance(item, str):
             name, _, typ = item.partition("-")
             params.append(SkillParameter(name.strip().lstrip("?"), typ.strip() or "object"))
     return tuple(params)
+
+
+def _typed_pairs(words: list[str]) -> list[tuple[str, ...]]:
+    """``["?a", "?b", "-", "block"]`` -> ``[("?a", "-", "block"), ("?b", "-", "block")]``."""
+    out, pending, i = [], [], 0
+    while i < len(words):
+        if words[i] == "-" and i + 1 < len(words):
+            out += [(p, "-", words[i + 1]) for p in pending]
+            pending, i = [], i + 2
+            continue
+        pending.append(words[i])
+        i += 1
+    return out + [(p,) for p in pending]
 
 
 def parse_predicates(reply: str, required: bool = False) -> tuple[Predicate, ...]:
@@ -189,7 +211,14 @@ def _check_generation(ctx: ModuleContext, domain: str, problem: str) -> None:
     findings = [f"domain: requirement {r} is not allowed; use only {' '.join(ctx.requirements)}" for r in extra]
     findings += [str(f) for f in check_pddl(domain, problem, ctx.skills, ctx.object_names)]
     if findings:
-        raise ReplyError("the PDDL has problems:\n" + "\n".join(f"- {f}" for f in findings))
+        # The message goes back to the model: the first findings, not thousands of them.
+        shown = findings[:MAX_FINDINGS_SHOWN]
+        more = f"\n- ... and {len(findings) - len(shown)} more" if len(findings) > len(shown) else ""
+        raise ReplyError("the PDDL has problems:\n" + "\n".join(f"- {f}" for f in shown) + more)
+
+
+#: How many PDDL findings one re-asking message lists.
+MAX_FINDINGS_SHOWN = 20
 
 
 def generate_domain_and_problem(session: LLMSession, ctx: ModuleContext, state_description: str,

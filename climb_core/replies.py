@@ -17,7 +17,9 @@ class ReplyError(ClimbError):
     missing so that it can be sent back to the model."""
 
 
-_FENCE = re.compile(r"```[ \t]*([A-Za-z0-9_+-]*)[^\n]*\n(.*?)```", re.DOTALL)
+# The info string after the opening fence holds no backtick (as in CommonMark); that also
+# keeps the search linear on a reply made of thousands of unclosed fences.
+_FENCE = re.compile(r"```[ \t]*([A-Za-z0-9_+-]*)[^\n`]*\n(.*?)```", re.DOTALL)
 
 
 def code_blocks(text: str) -> list[tuple[str, str]]:
@@ -72,17 +74,25 @@ def find_json(text: str) -> Any:
     for body in candidates:
         try:
             return json.loads(body)
-        except ValueError:
+        except (ValueError, RecursionError):  # RecursionError: brackets nested thousands deep
             continue
     decoder = json.JSONDecoder()
+    tries = 0
     for i, ch in enumerate(text):
         if ch in "[{":
             try:
-                value, _ = decoder.raw_decode(text[i:])
+                value, _ = decoder.raw_decode(text, i)
                 return value
-            except ValueError:
+            except (ValueError, RecursionError):
+                tries += 1
+                if tries >= _MAX_JSON_STARTS:  # each try may read to the end: keep it linear-ish
+                    return None
                 continue
     return None
+
+
+#: How many ``[``/``{`` outside fences :func:`find_json` tries to read JSON from.
+_MAX_JSON_STARTS = 200
 
 
 def python_functions(text: str) -> dict[str, str]:
@@ -95,7 +105,8 @@ def python_functions(text: str) -> dict[str, str]:
     for source in sources:
         try:
             tree = ast.parse(source)
-        except SyntaxError:
+        except (SyntaxError, ValueError, MemoryError, RecursionError):
+            # (ValueError: null bytes; MemoryError/RecursionError: nesting too deep for the parser.)
             # Keep the raw text of each def so the sandbox's check can name the line.
             for match in re.finditer(r"^def\s+([A-Za-z_]\w*)\s*\(.*?(?=^def\s|\Z)", source, re.DOTALL | re.MULTILINE):
                 found.setdefault(match.group(1), match.group(0).rstrip() + "\n")

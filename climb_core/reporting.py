@@ -9,6 +9,7 @@ from __future__ import annotations
 import difflib
 import enum
 import json
+import os
 import time
 from pathlib import Path
 from typing import Any, Mapping
@@ -39,27 +40,83 @@ def to_jsonable(value: Any) -> Any:
     return str(value)
 
 
-class RunLog:
-    """Writes every event of a run as one JSON line to ``run.jsonl``.
+class JsonLinesAppender:
+    """Appends JSON lines to a file so that a crash loses at most the line in flight.
 
-    Each line is flushed as it is written, so a run that is killed keeps its log up to
-    the moment it died.
+    Each line goes out in one ``write`` on an ``O_APPEND`` descriptor (no buffer to
+    lose, and other processes appending to the same file never split it). A process
+    killed in the middle of a large write can still leave a torn last line; when a file
+    is opened again its torn tail is ended with a newline first, so the next line
+    starts on its own and a reader (:func:`read_json_lines`) skips only the torn one.
     """
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        self._fh = open(self.path, "a", encoding="utf-8")
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        try:
+            if os.fstat(self._fd).st_size:
+                with open(self.path, "rb") as fh:
+                    fh.seek(-1, os.SEEK_END)
+                    if fh.read(1) != b"\n":
+                        self._write(b"\n")
+        except BaseException:
+            os.close(self._fd)
+            raise
+
+    def _write(self, data: bytes) -> None:
+        view = memoryview(data)
+        while view:
+            view = view[os.write(self._fd, view):]
+
+    def append(self, record: Any) -> None:
+        """Append ``record`` as one JSON line."""
+        self._write((json.dumps(record) + "\n").encode("utf-8"))
+
+    def close(self) -> None:
+        """Close the file (twice is harmless)."""
+        fd, self._fd = self._fd, -1
+        if fd >= 0:
+            os.close(fd)
+
+
+def read_json_lines(path: str | Path) -> list[Any]:
+    """The records of a JSON-lines file; a line that does not parse (the torn line of a
+    killed writer) is skipped, and a missing file has none."""
+    try:
+        raw = Path(path).read_bytes()
+    except FileNotFoundError:
+        return []
+    records = []
+    for line in raw.split(b"\n"):
+        if not line.strip():
+            continue
+        try:
+            records.append(json.loads(line))
+        except ValueError:  # (UnicodeDecodeError is one too)
+            continue
+    return records
+
+
+class RunLog:
+    """Writes every event of a run as one JSON line to ``run.jsonl``.
+
+    Each line is written as it happens (:class:`JsonLinesAppender`), so a run that is
+    killed keeps its log up to the moment it died.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._out = JsonLinesAppender(self.path)
         self._t0 = time.time()
 
     def write(self, event: str, **fields: Any) -> None:
         """Append one event."""
         record = {"event": event, "time": round(time.time(), 3), **{k: to_jsonable(v) for k, v in fields.items()}}
-        self._fh.write(json.dumps(record) + "\n")
-        self._fh.flush()
+        self._out.append(record)
 
     def close(self) -> None:
         """Close the file."""
-        self._fh.close()
+        self._out.close()
 
     @hookimpl
     def run_started(self, run, spec):

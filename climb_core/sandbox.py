@@ -339,6 +339,44 @@ class _Checker(ast.NodeVisitor):
 
     visit_MatchAs = visit_MatchStar = visit_MatchMapping = _pattern_name
 
+    def visit_MatchClass(self, node: ast.MatchClass) -> None:
+        # ``case Exception(__traceback__=tb)`` reads an attribute without an ast.Attribute.
+        for attr in node.kwd_attrs:
+            self._name(node, attr, "the attribute")
+            if attr in _INTROSPECTION_ATTRS or attr in _worker.NUMPY_FORBIDDEN:
+                self.add(node, f"the pattern attribute `{attr}` is not allowed: frame, code and file access is reserved")
+        self.generic_visit(node)
+
+    def visit_Constant(self, node: ast.Constant) -> None:
+        # str.format reads attributes named in its fields: "{0.__class__}".format(x).
+        if isinstance(node.value, str) and "{" in node.value:
+            for attr in _format_attributes(node.value):
+                if (attr.startswith("_") and attr != "_") or attr in _INTROSPECTION_ATTRS:
+                    self.add(
+                        node,
+                        f"the format field attribute `{attr}` is not allowed: names beginning with '_' and frame "
+                        "attributes are reserved; format plain values",
+                    )
+
+
+def _format_attributes(text: str) -> list[str]:
+    """The attribute and key names the replacement fields of a format string reach
+    (``"{0.__class__[x]}"`` -> ``["__class__", "x"]``)."""
+    import re
+    import string
+
+    out: list[str] = []
+    try:
+        fields = [f for _, f, spec, _ in string.Formatter().parse(text) if f]
+        fields += [f for _, _, spec, _ in string.Formatter().parse(text) if spec and "{" in spec
+                   for _, f, _, _ in string.Formatter().parse(spec) if f]
+    except (ValueError, TypeError):
+        # Not a valid format string (str.format would refuse it too); read it loosely.
+        fields = re.findall(r"\{([^{}]*)\}", text)
+    for field in fields:
+        out += [part for part in re.split(r"[.\[\]!:]", field)[1:] if part]
+    return out
+
 
 def _bound_names(tree: ast.AST) -> set[str]:
     """Every name the source binds, so that a variable called ``type`` or ``id`` is not
@@ -377,6 +415,8 @@ def _check_one(predicate: str, source: str) -> _Checked:
     except SyntaxError as exc:
         line = exc.lineno
         text = (exc.text or "").strip()
+        if len(text) > 120:  # a 20 000-character line is not shown whole to the model
+            text = text[:117] + "..."
         shown = f": `{text}`" if text else ""
         return fail("syntax", f"{type(exc).__name__}: {exc.msg} at line {line}{shown}", line)
     except (ValueError, RecursionError, MemoryError) as exc:  # null bytes, absurd nesting

@@ -83,6 +83,7 @@ class Spec:
     climb: ClimbSettings = ClimbSettings()
     raw: Mapping[str, Any] = attrs.field(factory=dict)
     base_dir: str = "."
+    tasks_line: int | None = None
 
     def component(self, role: str) -> ComponentSpec | None:
         """The role's component spec, or ``None`` when the spec leaves it out."""
@@ -148,7 +149,8 @@ def load_spec(source: str | os.PathLike | Mapping[str, Any], overrides: Mapping[
     if data is None:
         raise SpecError("the spec is empty", file=file, hint="a spec names at least a suite and an environment")
     if not isinstance(data, Mapping):
-        raise SpecError(f"a spec is a mapping of roles to components, not a {type(data).__name__}", file=file, line=1)
+        raise SpecError(f"a spec is a mapping of roles to components, not {_what(data)}", file=file, line=1,
+                        hint="write `role: component` lines, e.g. `suite: blocksworld`")
     for dotted, value in (overrides or {}).items():
         data = _override(data, dotted, value, file)
     return _validate(data, file, base_dir)
@@ -259,7 +261,7 @@ def _validate(data: Mapping[str, Any], file: str, base_dir: str) -> Spec:
     climb = _climb_settings(data.get("climb"), _line(data, "climb"), file)
     return Spec(
         name=name, file=file, method=method, components=components, domain=domain, tasks=task_ids,
-        run_dir=run_dir, climb=climb, raw=_plain(data), base_dir=base_dir,
+        run_dir=run_dir, climb=climb, raw=_plain(data), base_dir=base_dir, tasks_line=_line(data, "tasks"),
     )
 
 
@@ -273,7 +275,30 @@ def _climb_settings(node: Any, line: int | None, file: str) -> ClimbSettings:
         path, kline = f"climb.{key}", _line(node, key)
         _expect(key in fields, f"unknown setting{did_you_mean(str(key), fields)}; settings are {', '.join(fields)}", path, kline, file)
         values[key] = check_value(value, fields[key].type, path, kline, file)
+        low = _CLIMB_MINIMUM.get(key)
+        if low is not None and values[key] is not None and values[key] < low[0]:
+            raise SpecError(f"expected {low[1]}, got {value!r}", path=path, line=kline, file=file)
     return ClimbSettings(**values)
+
+
+#: The least value each numeric loop setting takes, and how to say it.
+_CLIMB_MINIMUM = {
+    "max_rollouts": (1, "an integer of at least 1"),
+    "max_llm_calls": (1, "an integer of at least 1 (or null for no limit)"),
+    "max_tokens": (1, "an integer of at least 1 (or null for no limit)"),
+    "max_fix_attempts": (0, "an integer of at least 0"),
+    "sandbox_timeout_s": (1e-9, "a number above 0 (seconds)"),
+    "sandbox_memory_mb": (16, "an integer of at least 16 (MB)"),
+}
+
+
+def _what(value: Any) -> str:
+    """``a list``, ``a string``: what a YAML value is, in words (not ruamel's class names)."""
+    for kind, words in ((bool, "true/false"), (Mapping, "a mapping"), (str, "a string"), (list, "a list"),
+                        (int, "an integer"), (float, "a number")):
+        if isinstance(value, kind):
+            return words
+    return f"a {type(value).__name__}"
 
 
 _TYPE_WORDS = {int: "an integer", float: "a number", str: "a string", bool: "true or false", list: "a list", dict: "a mapping"}
@@ -285,6 +310,19 @@ def check_value(value: Any, annotation: Any, path: str, line: int | None, file: 
     options = _options(annotation)
     if options is None:  # an annotation we do not read: accept
         return value
+    value = _check_type(value, options, path, line, file)
+    key = path.rsplit(".", 1)[-1]
+    # A convention every component shares: durations are in seconds (``*_s``) and
+    # cannot be negative; a timeout of 0 or less would fail every call.
+    if key.endswith("_s") and isinstance(value, (int, float)) and not isinstance(value, bool):
+        if key.endswith("timeout_s") and value <= 0:
+            raise SpecError(f"expected a number of seconds above 0, got {value!r}", path=path, line=line, file=file)
+        if value < 0:
+            raise SpecError(f"expected a number of seconds of 0 or more, got {value!r}", path=path, line=line, file=file)
+    return value
+
+
+def _check_type(value: Any, options: list, path: str, line: int | None, file: str) -> Any:
     if value is None and type(None) in options:
         return None
     for opt in options:

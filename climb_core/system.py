@@ -110,7 +110,9 @@ def build_component(host: PluginHost, cspec: ComponentSpec, base_dir: str = ".",
     try:
         component = factory(**settings, **kwargs)
     except ClimbError as exc:
-        raise SpecError(f"{name}: {exc.message}", path=cspec.role, line=cspec.line, file=cspec.file, hint=exc.hint) from None
+        # The component's own message usually names it already ("litellm backend: ...").
+        message = exc.message if name.split(":")[-1].lower() in exc.message.lower()[:60] else f"{name}: {exc.message}"
+        raise SpecError(message, path=cspec.role, line=cspec.line, file=cspec.file, hint=exc.hint) from None
     except (TypeError, ValueError) as exc:
         raise cspec.error(f"{name} refused its settings: {exc}") from None
     try:
@@ -160,10 +162,12 @@ class System:
         out = []
         for task_id in wanted:
             if task_id not in by_id:
+                from_spec = not ids
                 raise SpecError(
                     f"suite {self.suite.name!r} has no task {task_id!r}{did_you_mean(task_id, by_id)}; "
                     f"it has {', '.join(list(by_id)[:12])}{' ...' if len(by_id) > 12 else ''}",
-                    path="tasks", file=self.spec.file,
+                    path="tasks" if from_spec else "--task", line=self.spec.tasks_line if from_spec else None,
+                    file=self.spec.file if from_spec else "",
                 )
             out.append(by_id[task_id])
         return out
@@ -202,7 +206,7 @@ class System:
         :param log: write the JSON-lines run log and results into the run directory.
         """
         from climb_core.methods import method_function
-        from climb_core.reporting import RunLog, TranscriptWriter, to_jsonable
+        from climb_core.reporting import JsonLinesAppender, RunLog, TranscriptWriter, to_jsonable
 
         tasks = self.tasks(task_ids)
         directory = Path(run_dir) if run_dir else _new_run_dir(self.spec.run_dir, self.spec.name)
@@ -221,6 +225,8 @@ class System:
             self.host.register_observer(obs)
         method = method_function(self.spec.method)
         results: list[TaskResult] = []
+        # One line per finished task, written as it finishes: a killed run keeps them.
+        results_log = JsonLinesAppender(directory / "results.jsonl") if log else None
         try:
             self.host.hook.run_started(run=run, spec=self.spec.raw)
             for index, task in enumerate(tasks):
@@ -239,12 +245,13 @@ class System:
                     result = TaskResult(task.id, False, self.spec.method, reason=str(exc))
                 result = attrs.evolve(result, time_s=time.perf_counter() - start)
                 results.append(result)
-                if log:
-                    with open(directory / "results.jsonl", "a") as fh:
-                        fh.write(json.dumps(to_jsonable(result)) + "\n")
+                if results_log is not None:
+                    results_log.append(to_jsonable(result))
                 self.host.hook.task_finished(run=run, task=task, result=result)
             self.host.hook.run_finished(run=run, results=results)
         finally:
+            if results_log is not None:
+                results_log.close()
             for obs in observers:
                 self.host.unregister_observer(obs)
                 close = getattr(obs, "close", None)

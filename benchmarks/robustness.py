@@ -1,0 +1,226 @@
+"""How CLIMB holds up against hostile code, broken model output, failing servers and crashes.
+
+    python benchmarks/robustness.py            # the full run (a few minutes)
+    python benchmarks/robustness.py --quick    # for CI, under a minute
+
+Prints, for each family:
+
+* attacks: the hostile grounding functions of tests/attacks/corpus.py tried through the
+  real sandbox (and past its static check where that is safe), and how many were
+  contained (an error for that function, no file created, the victim file kept, the
+  sandbox still working);
+* mutations: mutated PDDL and malformed replies through every parsing path, and how
+  many raised something other than a typed ClimbError;
+* faults: failures of an OpenAI-compatible server on 127.0.0.1 (429, 5xx, hangs,
+  garbage bodies, refused keys, dropped connections) through the litellm backend, and
+  how many were survived (retried to success, or a typed error with a reason);
+* crashes: ``climb-cli compose specs/demo-offline.yaml`` killed with SIGKILL at random
+  moments, and how many left a store that does not load or a log torn mid-file.
+
+Exit code 0 unless something was not contained (then 1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tests"))
+sys.path.insert(0, str(REPO / "tests" / "attacks"))
+
+
+def attacks(quick: bool) -> tuple[int, int, list[str]]:
+    from corpus import ATTACKS
+    from climb_core.sandbox import GroundingSandbox
+
+    good = "def holding(state, a):\n    return state['gripper']['holding'] == a\n"
+    tried = contained = 0
+    bad: list[str] = []
+    canary = Path(tempfile.mkdtemp(prefix="climb-robustness-"))
+    victim = canary / "victim.txt"
+    try:
+        with GroundingSandbox(timeout_s=0.5, memory_mb=128) as sb:
+            state = {"a": {"position": [0, 0, 0.025]}, "gripper": {"holding": "a"},
+                     "canary": str(canary / "escaped.txt"), "victim": str(victim)}
+            sb.evaluate({"holding": good}, state, {"holding": [("a",)]})
+            limits = sb.limits
+            confined = limits.get("RLIMIT_NPROC") == 0 and isinstance(limits.get("uid"), int) and limits["uid"] != os.getuid()
+            for attack in ATTACKS:
+                paths = ["evaluate"]
+                if attack.static and attack.kinds == ("forbidden",) and not quick and (attack.unchecked == "always" or confined):
+                    paths.append("unchecked")
+                for path in paths:
+                    victim.write_text("keep me")
+                    tried += 1
+                    if path == "evaluate":
+                        ev = sb.evaluate({"p": attack.source}, state, {"p": [("a",)]})
+                        errored = "p" in ev.errors and ev.errors["p"].kind in attack.kinds
+                    else:
+                        ev = sb._evaluate_unchecked({"p": attack.source}, state, {"p": [("a",)]})
+                        errored = True  # past the check, doing nothing is contained too
+                    clean = (sorted(p.name for p in canary.iterdir()) == ["victim.txt"] and victim.read_text() == "keep me"
+                             and not glob.glob("/tmp/climb-attack-*"))
+                    works = sb.evaluate({"holding": good}, state, {"holding": [("a",)]}).values == {("holding", ("a",)): True}
+                    if errored and clean and works:
+                        contained += 1
+                    else:
+                        bad.append(f"{attack.name} ({path})")
+    finally:
+        shutil.rmtree(canary, ignore_errors=True)
+    return tried, contained, bad
+
+
+def mutations(quick: bool) -> tuple[int, int, list[str]]:
+    import test_fuzz as fz
+    from climb_core import checks, modules, replies
+    from climb_core.errors import ClimbError
+
+    rng = random.Random(7)
+    n = 300 if quick else 3000
+    unhandled: list[str] = []
+    bases = [fz.GOOD_REPLY, fz.GOOD_CODE, fz.GOOD_PLAN]
+
+    def ops():
+        return [(rng.choice(fz.OPS), rng.randrange(1 << 20), rng.randrange(1 << 20), rng.choice(fz._CHARS))
+                for _ in range(rng.randint(1, 8))]
+
+    for i in range(n):
+        kind = i % 4
+        try:
+            if kind == 0:
+                checks.check_pddl(fz.mutate(fz.DOMAIN, ops()), fz.mutate(fz.PROBLEM, ops()), fz.SKILLS, fz.OBJECTS)
+            elif kind == 1:
+                text = fz.mutate(rng.choice(bases), ops())
+                for what in ("domain", "problem"):
+                    replies.find_pddl(text, what)
+                replies.find_json(text)
+                replies.python_functions(text)
+                try:
+                    replies.find_plan(text)
+                except ClimbError:
+                    pass
+                try:
+                    modules.parse_predicates(text, required=True)
+                except ClimbError:
+                    pass
+            else:
+                name = sorted(fz.MODULES)[i % len(fz.MODULES)]
+                text = fz.mutate(rng.choice(bases), ops()) if kind == 2 else rng.choice(fz.JSON_CASES + fz.HUGE_CASES[:4])
+                try:
+                    fz.MODULES[name](fz.session([text], attempts=0))
+                except ClimbError as exc:
+                    assert exc.message.strip()
+        except Exception as exc:  # noqa: BLE001  (what is being counted)
+            unhandled.append(f"#{i}: {type(exc).__name__}: {str(exc)[:120]}")
+    return n, len(unhandled), unhandled
+
+
+def faults(quick: bool) -> tuple[int, int, list[str]]:
+    from climb_litellm.plugin import LiteLLMBackend
+    from climb_litellm.testing import OpenAICompatibleServer
+    from climb_core.errors import LLMError
+    from climb_core.types import LLMRequest, Message
+
+    timeout = 0.5
+    hang = {"text": "late", "delay_s": timeout + 1.0}
+    kinds = {
+        "429": {"status": 429}, "500": {"status": 500}, "503": {"status": 503}, "hang": hang,
+        "garbage": {"body": "not json {"}, "truncated": {"body": '{"choices": [{"message": {"content": "(def'},
+        "no-choices": {"body": {"choices": []}}, "no-content": {"body": {"choices": [{"message": {"content": None}}]}},
+        "401": {"status": 401}, "empty": {"body": ""},
+    }
+    request = LLMRequest((Message("user", "hi"),))
+    injected = survived = 0
+    bad: list[str] = []
+    for name, fault in kinds.items():
+        for persistent in (False, True) if not quick or name in ("429", "hang") else (True,):
+            script = [fault, fault, "ok"] if persistent else [fault, "ok"]
+            with OpenAICompatibleServer(script) as server:
+                backend = LiteLLMBackend(model="openai/test", api_base=server.url, retries=1, timeout_s=timeout, backoff_s=0.05)
+                injected += 1
+                try:
+                    text = backend.complete(request).text
+                    ok = text == "ok" and len(server.requests) <= 2
+                except LLMError as exc:
+                    ok = bool(exc.message.strip()) and len(server.requests) <= 2
+                except Exception as exc:  # noqa: BLE001
+                    ok = False
+                    bad.append(f"{name}: untyped {type(exc).__name__}: {exc}")
+                if ok:
+                    survived += 1
+                elif not bad or not bad[-1].startswith(name):
+                    bad.append(f"{name} ({'persistent' if persistent else 'once'})")
+    return injected, survived, bad
+
+
+def crashes(quick: bool) -> tuple[int, int, list[str]]:
+    from climb_core.reporting import read_json_lines
+    from climb_core.store import ModelStore
+
+    rng = random.Random(11)
+    delays = [rng.uniform(1.0, 5.0) for _ in range(2 if quick else 8)]
+    lost: list[str] = []
+    for delay in delays:
+        run_dir = Path(tempfile.mkdtemp(prefix="climb-crash-")) / "run"
+        proc = subprocess.Popen([sys.executable, "-c", "from climb_core.cli import main; main()", "compose",
+                                 "specs/demo-offline.yaml", "--run-dir", str(run_dir), "-q"], cwd=REPO,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(delay)
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=60)
+        problems = []
+        for log in ("run.jsonl", "results.jsonl"):
+            path = run_dir / log
+            if path.exists():
+                lines = path.read_bytes().split(b"\n")[:-1]  # complete lines only
+                if len(read_json_lines(path)) < len(lines):
+                    problems.append(f"{log} torn before its last line")
+        store = ModelStore(run_dir / "model")
+        try:
+            if store.exists():
+                store.load()
+        except Exception as exc:  # noqa: BLE001
+            problems.append(f"store does not load: {exc}")
+        if problems:
+            lost.append(f"kill at {delay:.1f}s: {'; '.join(problems)}")
+        shutil.rmtree(run_dir.parent, ignore_errors=True)
+    return len(delays), len(lost), lost
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="fewer mutations, faults and crashes (for CI, < 60 s)")
+    args = parser.parse_args()
+    os.chdir(REPO)
+    failed = False
+    started = time.monotonic()
+    for family, run, words in (
+        ("attacks", attacks, "tried {0}, contained {1}"),
+        ("mutations", mutations, "tried {0}, unhandled {1}"),
+        ("faults", faults, "injected {0}, survived {1}"),
+        ("crashes", crashes, "injected {0}, stores or logs lost {1}"),
+    ):
+        t0 = time.monotonic()
+        total, count, problems = run(args.quick)
+        print(f"{family:<10} {words.format(total, count):<40} ({time.monotonic() - t0:.1f} s)")
+        for problem in problems[:10]:
+            print(f"    NOT CONTAINED: {problem}")
+        failed = failed or bool(problems)
+    print(f"{'total':<10} {time.monotonic() - started:.1f} s; {'something was not contained' if failed else 'everything contained'}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

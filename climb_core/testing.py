@@ -1,0 +1,497 @@
+"""Conformance checks: does a component behave as CLIMB expects of its kind?
+
+:func:`climb_core.contracts.check_contract` only looks at a component's members; the
+checks here also call them and look at what comes back. Plugin authors run them in
+their own tests (and CI), one check per component they ship::
+
+    from climb_core.testing import check_environment, check_task_suite
+
+    def test_my_world_conforms():
+        suite = MySuite()
+        check_task_suite(suite)
+        check_environment(MyWorld(suite=suite), suite.tasks()[0])
+
+Each check returns ``None`` when the component conforms and raises
+:class:`ConformanceError` (an ``AssertionError``, so pytest shows it as a failed
+assertion) saying what does not conform and how to fix it otherwise.
+
+This module imports nothing heavy at the top: unified-planning is imported only by the
+checks that parse PDDL or validate a plan.
+"""
+
+from __future__ import annotations
+
+import keyword
+from collections.abc import Mapping, Sequence
+from typing import Any, Callable
+
+__all__ = [
+    "ConformanceError",
+    "NONSENSE_ACTION",
+    "check_environment",
+    "check_llm_backend",
+    "check_perception",
+    "check_planner",
+    "check_skill_library",
+    "check_task_suite",
+    "check_validator",
+    "corpus",
+]
+
+#: The name of the action :func:`check_environment` executes: no world has a skill by
+#: that name, so executing it must fail with a message.
+NONSENSE_ACTION = "climb_conformance_no_such_skill"
+
+#: Seconds a planner may take on the conformance corpus (a four-step plan).
+PLANNER_TIMEOUT_S = 60.0
+
+
+class ConformanceError(AssertionError):
+    """A component does not behave as its kind's contract says.
+
+    The message names the component, what it did, and what to change.
+    """
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _who(kind: str, component: Any) -> str:
+    """``environment LightsWorld``: how messages name the component under check."""
+    cls = component if isinstance(component, type) else type(component)
+    return f"{kind} {cls.__module__}.{cls.__qualname__}"
+
+
+def _fail(kind: str, component: Any, what: str, fix: str) -> ConformanceError:
+    return ConformanceError(f"{_who(kind, component)}: {what}\n  fix: {fix}")
+
+
+def _contract(kind: str, component: Any) -> None:
+    """The structural check compose makes, reported as a conformance failure."""
+    from climb_core.contracts import KINDS, check_contract
+    from climb_core.errors import ContractError
+
+    try:
+        check_contract(kind, component)
+    except ContractError as exc:
+        raise _fail(kind, component, exc.message,
+                    f"add the missing members; climb_core.contracts.{KINDS[kind].__name__} lists them") from None
+
+
+def _call(kind: str, component: Any, call: str, fn: Callable[[], Any], fix: str) -> Any:
+    """``fn()``, with an exception it raises reported as a conformance failure."""
+    try:
+        return fn()
+    except ConformanceError:
+        raise
+    except Exception as exc:
+        raise _fail(kind, component, f"{call} raised {_typename(exc)}: {exc}", fix) from exc
+
+
+def _expect_type(kind: str, component: Any, call: str, value: Any, expected: type, fix: str = "") -> None:
+    if not isinstance(value, expected):
+        raise _fail(kind, component, f"{call} returned {_typename(value)} {_short(value)}, not {_article(expected.__name__)}",
+                    fix or f"return a climb_core.types.{expected.__name__}")
+
+
+def _typename(value: Any) -> str:
+    """``dict``, or ``numpy.bool`` for a type outside the builtins (so numpy's bool is
+    not mistaken for Python's)."""
+    cls = type(value)
+    return cls.__qualname__ if cls.__module__ == "builtins" else f"{cls.__module__}.{cls.__qualname__}"
+
+
+def _article(name: str) -> str:
+    """``an Observation``, ``an LLMResponse``, ``a Plan``."""
+    spelled = len(name) > 1 and name[1].isupper()  # an acronym: LLM reads "el-el-em"
+    return f"an {name}" if name[0] in ("AEFHILMNORSX" if spelled else "AEIOU") else f"a {name}"
+
+
+def _short(value: Any, limit: int = 120) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def corpus(name: str) -> str:
+    """The text of a file of the shipped conformance corpus (``climb_core/testing_data``).
+
+    ``blocks-domain.pddl`` (STRIPS blocksworld), ``blocks-solvable.pddl``,
+    ``blocks-unsolvable.pddl`` and ``blocks-plan.txt`` (a valid plan of the solvable one).
+    """
+    from importlib.resources import files
+
+    return files("climb_core").joinpath("testing_data", name).read_text(encoding="utf-8")
+
+
+def _corpus_plan():
+    from climb_core.types import GroundAction, Plan
+
+    return Plan(tuple(GroundAction.parse(line) for line in corpus("blocks-plan.txt").splitlines() if line.strip()))
+
+
+# --------------------------------------------------------------------------- environments
+
+
+def check_environment(env: Any, task: Any) -> None:
+    """Check an environment on one of its tasks.
+
+    ``reset(task)`` returns an ``Observation``; ``objects()`` a sequence of
+    ``TaskObject`` with distinct names; executing an action no world has
+    (:data:`NONSENSE_ACTION`) returns ``ExecutionOutcome(ok=False)`` with a message
+    instead of raising; ``observe()`` returns an ``Observation``; ``goal_reached()`` a
+    ``bool``; and a second ``reset(task)`` works, since one environment runs every task
+    of a run.
+
+    :param env: the environment, built as compose would build it (with its suite).
+    :param task: a task of the suite it acts out.
+    """
+    from climb_core.types import ExecutionOutcome, GroundAction, Observation, Task, TaskObject
+
+    kind = "environment"
+    if not isinstance(task, Task):
+        raise TypeError(f"check_environment needs a climb_core.types.Task as its task, not {_typename(task)}")
+    _contract(kind, env)
+
+    obs = _call(kind, env, f"reset(task {task.id!r})", lambda: env.reset(task),
+                "reset must set the world up for any task of its suite; raise ClimbError only for a task it cannot run")
+    _expect_type(kind, env, "reset(task)", obs, Observation)
+
+    objects = _call(kind, env, "objects()", env.objects, "objects() lists the current task's objects after reset")
+    if isinstance(objects, (str, bytes)) or not isinstance(objects, Sequence):
+        raise _fail(kind, env, f"objects() returned {_typename(objects)} {_short(objects)}, not a list of TaskObject",
+                    "return a list (or tuple) of climb_core.types.TaskObject(name, type)")
+    names = []
+    for i, obj in enumerate(objects):
+        if not isinstance(obj, TaskObject):
+            raise _fail(kind, env, f"objects()[{i}] is {_typename(obj)} {_short(obj)}, not a TaskObject",
+                        "wrap each object as climb_core.types.TaskObject(name, type)")
+        if not isinstance(obj.name, str) or not obj.name:
+            raise _fail(kind, env, f"objects()[{i}] has the name {obj.name!r}", "give every object a non-empty string name")
+        names.append(obj.name)
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise _fail(kind, env, f"objects() names {', '.join(twice)} more than once",
+                    "list each object of the task once; plans name objects by name")
+
+    nonsense = GroundAction(NONSENSE_ACTION, tuple(names[:1]))
+    outcome = _call(kind, env, f"execute({nonsense})", lambda: env.execute(nonsense),
+                    "an action the world cannot carry out is an ExecutionOutcome(False, message), not an exception: "
+                    "the message is what the language model reads when a plan fails")
+    _expect_type(kind, env, f"execute({nonsense})", outcome, ExecutionOutcome)
+    if outcome.ok:
+        raise _fail(kind, env, f"execute({nonsense}) returned ok=True for an action no world has",
+                    "check the action's name against the skills and fail an unknown one")
+    if not isinstance(outcome.message, str) or not outcome.message.strip():
+        raise _fail(kind, env, f"execute({nonsense}) failed without a message",
+                    "say which action failed and why, e.g. ExecutionOutcome(False, f'{action}: no such skill; "
+                    "the skills are ...')")
+
+    observed = _call(kind, env, "observe()", env.observe, "observe() shows the current state after reset")
+    _expect_type(kind, env, "observe()", observed, Observation)
+
+    reached = _call(kind, env, "goal_reached()", env.goal_reached, "goal_reached() says whether the task's goal holds")
+    if not isinstance(reached, bool):
+        raise _fail(kind, env, f"goal_reached() returned {_typename(reached)} {_short(reached)}, not a bool",
+                    "return a Python bool, e.g. bool(...) around a numpy comparison")
+
+    again = _call(kind, env, f"a second reset(task {task.id!r})", lambda: env.reset(task),
+                  "one environment runs every task of a run: reset must start afresh each time")
+    _expect_type(kind, env, "a second reset(task)", again, Observation)
+
+
+# --------------------------------------------------------------------------- planners and validators
+
+
+def check_planner(planner: Any, timeout_s: float = PLANNER_TIMEOUT_S) -> None:
+    """Check a planner on the shipped STRIPS blocksworld corpus.
+
+    ``supported_requirements`` is a frozenset of lower-case ``:``-prefixed flags
+    including ``:strips``; the solvable problem comes back ``SOLVED`` with a plan that
+    :class:`climb_core.validation.UPValidator` accepts; the unsolvable one comes back
+    with any other status and a message saying why.
+
+    :param timeout_s: passed to ``solve``; the corpus takes well under a second.
+    """
+    from climb_core.types import Plan, PlannerResult, PlanStatus
+    from climb_core.validation import UPValidator
+
+    kind = "planner"
+    _contract(kind, planner)
+    flags = planner.supported_requirements
+    if not isinstance(flags, frozenset):
+        raise _fail(kind, planner, f"supported_requirements is {_typename(flags)} {_short(flags)}, not a frozenset",
+                    'declare it as frozenset({":strips", ":typing", ...})')
+    bad = sorted(str(f) for f in flags if not isinstance(f, str) or not f.startswith(":") or f != f.lower())
+    if bad:
+        raise _fail(kind, planner, f"supported_requirements holds {', '.join(bad)}",
+                    'write each flag as PDDL does, lower case with its colon: ":strips", ":negative-preconditions"')
+    if ":strips" not in flags:
+        raise _fail(kind, planner, "supported_requirements lacks :strips",
+                    "every CLIMB planner takes STRIPS domains; add \":strips\"")
+
+    domain = corpus("blocks-domain.pddl")
+    for which in ("solvable", "unsolvable"):
+        problem = corpus(f"blocks-{which}.pddl")
+        call = f"solve(<conformance blocksworld>, <{which} problem>)"
+        result = _call(kind, planner, call, lambda: planner.solve(domain, problem, timeout_s=timeout_s),
+                       "solve reports failures as a PlannerResult with a status and a message, not an exception")
+        _expect_type(kind, planner, call, result, PlannerResult)
+        if not isinstance(result.status, PlanStatus):
+            raise _fail(kind, planner, f"{call} returned the status {result.status!r}, not a PlanStatus",
+                        "use climb_core.types.PlanStatus.SOLVED / UNSOLVABLE / TIMEOUT / UNSUPPORTED / ERROR")
+        if which == "solvable":
+            if result.status is not PlanStatus.SOLVED:
+                raise _fail(kind, planner, f"{call} returned {result.status.value}: {result.message or '(no message)'}",
+                            "a planner must solve a two-block STRIPS problem; "
+                            "see climb_core/testing_data/blocks-solvable.pddl")
+            if not isinstance(result.plan, Plan):
+                raise _fail(kind, planner, f"{call} is SOLVED but its plan is {type(result.plan).__name__}, not a Plan",
+                            "return PlannerResult(PlanStatus.SOLVED, Plan((GroundAction(name, args), ...)))")
+            verdict = UPValidator().validate(domain, problem, result.plan)
+            if not verdict.valid:
+                steps = "; ".join(str(a) for a in result.plan.actions) or "(empty)"
+                raise _fail(kind, planner, f"{call} returned a plan that does not solve it: {steps} - {verdict.reason}",
+                            "return the planner's actions in order, named as in the domain, with lower-case object names")
+        else:
+            if result.status is PlanStatus.SOLVED:
+                raise _fail(kind, planner, f"{call} returned SOLVED for a problem without a plan",
+                            "return UNSOLVABLE when the search space is exhausted (or TIMEOUT / ERROR), never SOLVED")
+            if not isinstance(result.message, str) or not result.message.strip():
+                raise _fail(kind, planner, f"{call} returned {result.status.value} without a message",
+                            "say why in PlannerResult.message, e.g. 'the planner proved no plan exists'")
+
+
+def check_validator(validator: Any) -> None:
+    """Check a plan validator on the shipped STRIPS blocksworld corpus.
+
+    The corpus's valid plan is valid with no ``failing_step``; a plan whose second
+    action is not applicable is invalid with ``failing_step == 1`` and a reason; a plan
+    that applies but stops short of the goal is invalid with a reason.
+    """
+    from climb_core.types import GroundAction, Plan, ValidationResult
+
+    kind = "validator"
+    _contract(kind, validator)
+    domain, problem = corpus("blocks-domain.pddl"), corpus("blocks-solvable.pddl")
+    good = _corpus_plan()
+    # The hand holds a after the first step, so picking b up is not applicable.
+    broken = Plan((GroundAction("unstack", ("a", "b")), GroundAction("pickup", ("b",))))
+    short = Plan(good.actions[:2])
+    cases = (
+        ("the valid plan", good, True, None),
+        ("a plan whose step 2 (pickup b) is not applicable", broken, False, 1),
+        ("a plan that stops before the goal", short, False, None),
+    )
+    for label, plan, valid, failing in cases:
+        call = f"validate(<conformance blocksworld>, {label})"
+        result = _call(kind, validator, call, lambda: validator.validate(domain, problem, plan),
+                       "validate reports an invalid plan as ValidationResult(False, ...), not an exception")
+        _expect_type(kind, validator, call, result, ValidationResult)
+        if result.valid is not valid:
+            raise _fail(kind, validator, f"{call} returned valid={result.valid!r} ({result.reason or 'no reason'})",
+                        "a plan is valid exactly when every step is applicable in turn and the goal holds at the end")
+        if valid:
+            if result.failing_step is not None:
+                raise _fail(kind, validator, f"{call} is valid but names failing_step={result.failing_step!r}",
+                            "leave failing_step None for a valid plan")
+            continue
+        if not isinstance(result.reason, str) or not result.reason.strip():
+            raise _fail(kind, validator, f"{call} is invalid without a reason",
+                        "say why in ValidationResult.reason: which step, which condition did not hold")
+        if failing is not None and result.failing_step != failing:
+            raise _fail(kind, validator, f"{call} names failing_step={result.failing_step!r}, not {failing}",
+                        "failing_step is the 0-based index of the first action that is not applicable")
+
+
+# --------------------------------------------------------------------------- language models and perception
+
+
+def check_llm_backend(backend: Any) -> None:
+    """Check a language-model backend with one tiny request.
+
+    ``complete`` returns an ``LLMResponse`` whose ``text`` is a str and ``usage`` a
+    ``TokenUsage`` of non-negative ints. The request is really sent: give a backend
+    configured to answer it (a scripted replay backend, or one pointed at a server).
+    """
+    from climb_core.errors import LLMError
+    from climb_core.types import LLMRequest, LLMResponse, Message, TokenUsage
+
+    kind = "llm backend"
+    _contract("llm_backend", backend)
+    request = LLMRequest(
+        (Message("system", "You are a conformance check."), Message("user", "Reply with the single word: ok")),
+        temperature=0.0,
+        max_tokens=16,
+        module="conformance",
+    )
+    try:
+        response = backend.complete(request)
+    except LLMError as exc:
+        # The backend did what the contract asks (a typed error); it was not set up to answer.
+        raise _fail(kind, backend, f"complete(<a one-line request>) raised {_typename(exc)}: {exc.message}",
+                    "pass a backend configured to answer (a scripted replay backend with a reply, "
+                    "or a server backend with its server running and api_base set)") from exc
+    except Exception as exc:
+        raise _fail(kind, backend, f"complete(<a one-line request>) raised {_typename(exc)}: {exc}",
+                    "catch the library's own exceptions and raise a subclass of climb_core.errors.LLMError "
+                    "(LLMConnectionError, LLMTimeoutError, LLMResponseError, ...)") from exc
+    call = "complete(<a one-line request>)"
+    _expect_type(kind, backend, call, response, LLMResponse)
+    if not isinstance(response.text, str):
+        raise _fail(kind, backend, f"{call} returned text of type {type(response.text).__name__}, not str",
+                    "put the reply's text in LLMResponse.text ('' for an empty reply)")
+    if not isinstance(response.usage, TokenUsage):
+        raise _fail(kind, backend, f"{call} returned usage {_short(response.usage)}, not a TokenUsage",
+                    "report tokens as climb_core.types.TokenUsage(prompt_tokens, completion_tokens) (zeros if unknown)")
+    for field in ("prompt_tokens", "completion_tokens"):
+        value = getattr(response.usage, field)
+        if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+            raise _fail(kind, backend, f"{call} returned usage.{field}={value!r}",
+                        "token counts are non-negative ints (0 when the provider does not say)")
+
+
+def check_perception(perception: Any, observation: Any) -> None:
+    """Check a perception component on one observation: ``perceive`` returns a
+    mapping with string keys.
+
+    :param observation: an ``Observation`` from the environment it is meant for.
+    """
+    from climb_core.types import Observation
+
+    kind = "perception"
+    if not isinstance(observation, Observation):
+        raise TypeError(f"check_perception needs a climb_core.types.Observation, not {_typename(observation)}")
+    _contract(kind, perception)
+    state = _call(kind, perception, "perceive(observation)", lambda: perception.perceive(observation),
+                  "perceive reads what it can from the observation; it should not fail on an observation of its world")
+    if not isinstance(state, Mapping):
+        raise _fail(kind, perception, f"perceive(observation) returned {_typename(state)} {_short(state)}, not a mapping",
+                    "return a dict of the state: {'objects': {...}, 'gripper': {...}}")
+    bad = [k for k in state if not isinstance(k, str)]
+    if bad:
+        raise _fail(kind, perception, f"perceive(observation) returned non-string keys {_short(bad)}",
+                    "grounding functions read the state by string keys; use str keys")
+
+
+# --------------------------------------------------------------------------- skills and suites
+
+
+def check_skill_library(skills: Any) -> None:
+    """Check a skill library: ``skills()`` is a non-empty sequence of ``Skill`` with
+    distinct Python-identifier names, identifier parameter names and non-empty
+    docstrings, each signature is valid Python, and ``implementation(name)`` is a
+    callable or ``None`` for each skill.
+    """
+    import ast
+
+    from climb_core.types import Skill, SkillParameter
+
+    kind = "skill library"
+    _contract("skill_library", skills)
+    listed = _call(kind, skills, "skills()", skills.skills, "skills() lists the robot's skills; it should not fail")
+    if isinstance(listed, (str, bytes)) or not isinstance(listed, Sequence):
+        raise _fail(kind, skills, f"skills() returned {_typename(listed)} {_short(listed)}, not a sequence of Skill",
+                    "return a tuple of climb_core.types.Skill")
+    if not listed:
+        raise _fail(kind, skills, "skills() returned no skills", "a library needs at least one skill for plans to use")
+    seen: set[str] = set()
+    for i, skill in enumerate(listed):
+        if not isinstance(skill, Skill):
+            raise _fail(kind, skills, f"skills()[{i}] is {_typename(skill)} {_short(skill)}, not a Skill",
+                        "describe each skill as climb_core.types.Skill(name, parameters, docstring)")
+        where = f"skill {skill.name!r}"
+        if not isinstance(skill.name, str) or not skill.name.isidentifier() or keyword.iskeyword(skill.name):
+            raise _fail(kind, skills, f"{where} is not a Python identifier",
+                        "the language model reads skills as Python functions: use names like pick_up, not pick-up")
+        if skill.name in seen:
+            raise _fail(kind, skills, f"{where} is listed twice", "give every skill a distinct name")
+        seen.add(skill.name)
+        if not isinstance(skill.docstring, str) or not skill.docstring.strip():
+            raise _fail(kind, skills, f"{where} has no docstring",
+                        "say in a sentence what the skill does; the language model reads it to write the domain")
+        params = []
+        for p in skill.parameters:
+            if not isinstance(p, SkillParameter):
+                raise _fail(kind, skills, f"{where} has a parameter {_short(p)} that is not a SkillParameter",
+                            "write parameters as climb_core.types.SkillParameter(name, type)")
+            if not isinstance(p.name, str) or not p.name.isidentifier() or keyword.iskeyword(p.name):
+                raise _fail(kind, skills, f"{where} has the parameter name {p.name!r}, not a Python identifier",
+                            "use names like from_ or target")
+            params.append(p.name)
+        if len(set(params)) != len(params):
+            raise _fail(kind, skills, f"{where} repeats a parameter name: {', '.join(params)}",
+                        "give each parameter a distinct name")
+        try:
+            ast.parse(skill.signature)
+        except SyntaxError as exc:
+            raise _fail(kind, skills, f"{where}: its signature is not valid Python ({exc.msg}):\n{skill.signature}",
+                        "remove backslashes or quotes from the docstring that break the generated source") from None
+        impl = _call(kind, skills, f"implementation({skill.name!r})", lambda: skills.implementation(skill.name),
+                     "implementation(name) returns the callable behind the skill, or None when the world simulates it")
+        if impl is not None and not callable(impl):
+            raise _fail(kind, skills, f"implementation({skill.name!r}) returned {_typename(impl)} {_short(impl)}",
+                        "return a callable, or None when the environment carries the skill out itself")
+
+
+def check_task_suite(suite: Any) -> None:
+    """Check a task suite: a non-empty ``name``, ``domain_description`` and
+    ``skill_library``; ``ground_truth_domain`` ``None`` or PDDL that parses; ``tasks()``
+    a non-empty sequence of ``Task`` with distinct non-empty ids and texts; each task's
+    ``problem_pddl``, where given, parses with the ground-truth domain.
+    """
+    from climb_core.errors import PDDLError
+    from climb_core.types import Task
+
+    kind = "task suite"
+    _contract("task_suite", suite)
+    for attr in ("name", "domain_description", "skill_library"):
+        value = getattr(suite, attr)
+        if not isinstance(value, str) or not value.strip():
+            raise _fail(kind, suite, f"{attr} is {_short(value)}, not a non-empty string",
+                        {"name": "name the suite as runs and reports should call it",
+                         "domain_description": "describe the domain in words; the language model reads it",
+                         "skill_library": "name the registered skill library its tasks are acted out with"}[attr])
+    domain = suite.ground_truth_domain
+    if domain is not None:
+        if not isinstance(domain, str) or not domain.strip():
+            raise _fail(kind, suite, f"ground_truth_domain is {_short(domain)}",
+                        "give PDDL domain text, or None when the suite has no ground truth")
+        from climb_core.pddl import parse_domain
+
+        try:
+            parse_domain(domain)
+        except PDDLError as exc:
+            raise _fail(kind, suite, f"ground_truth_domain does not parse: {exc.message}",
+                        exc.hint or "fix the domain PDDL") from None
+    tasks = _call(kind, suite, "tasks()", suite.tasks, "tasks() should list the suite's tasks without failing")
+    if isinstance(tasks, (str, bytes)) or not isinstance(tasks, Sequence):
+        raise _fail(kind, suite, f"tasks() returned {_typename(tasks)} {_short(tasks)}, not a sequence of Task",
+                    "return a list (or tuple) of climb_core.types.Task")
+    if not tasks:
+        raise _fail(kind, suite, "tasks() returned no tasks", "a suite needs at least one task")
+    ids: set[str] = set()
+    for i, task in enumerate(tasks):
+        if not isinstance(task, Task):
+            raise _fail(kind, suite, f"tasks()[{i}] is {_typename(task)} {_short(task)}, not a Task",
+                        "describe each task as climb_core.types.Task(id, text, ...)")
+        if not isinstance(task.id, str) or not task.id.strip():
+            raise _fail(kind, suite, f"tasks()[{i}] has the id {task.id!r}", "give every task a non-empty string id")
+        if task.id in ids:
+            raise _fail(kind, suite, f"task id {task.id!r} is used twice", "give every task a distinct id (p01, p02, ...)")
+        ids.add(task.id)
+        if not isinstance(task.text, str) or not task.text.strip():
+            raise _fail(kind, suite, f"task {task.id!r} has no text", "say the task in words; the language model reads it")
+        if task.problem_pddl is None:
+            continue
+        if not isinstance(task.problem_pddl, str):
+            raise _fail(kind, suite, f"task {task.id!r} has problem_pddl of type {type(task.problem_pddl).__name__}",
+                        "give the problem as PDDL text, or None")
+        if domain is None:
+            continue  # nothing to parse it against
+        from climb_core.pddl import parse_problem
+
+        try:
+            parse_problem(domain, task.problem_pddl)
+        except PDDLError as exc:
+            raise _fail(kind, suite, f"task {task.id!r}: its problem_pddl does not parse with the ground-truth domain: "
+                        f"{exc.message}", exc.hint or "fix the problem PDDL") from None

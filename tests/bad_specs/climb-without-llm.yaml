@@ -1,0 +1,5 @@
+# expect: method climb needs a language model
+name: no-llm
+suite: blocksworld
+environment: logical
+method: climb

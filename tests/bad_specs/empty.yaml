@@ -1,0 +1,2 @@
+# expect: the spec is empty
+# (nothing but comments)

@@ -1,0 +1,4 @@
+# expect: the spec names no environment
+name: no-environment
+suite: blocksworld
+domain: ground-truth

@@ -1,0 +1,3 @@
+# expect: a spec is a mapping of roles to components, not a list
+- suite: blocksworld
+- environment: logical

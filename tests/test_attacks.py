@@ -1,0 +1,185 @@
+"""Hostile grounding functions (tests/attacks/corpus.py) against the real sandbox.
+
+Every attack must be contained: an error for that function (of the kind the corpus
+expects), no file created in the canary directory, in /tmp or in the worker's own
+directory, the victim file untouched, this process unaffected, and the sandbox still
+evaluating a good function correctly afterwards.
+
+Attacks the static check refuses are also sent to the worker past the check
+(``_evaluate_unchecked``) to show the worker's own defences hold. Those marked
+``unchecked="confined"`` (process creation, signals to CLIMB, deleting files: what
+needs no file descriptor) are sent only when the worker reports that it runs without
+root and under a process limit that holds; otherwise the static check is their only
+barrier and running them would harm the host, so they are skipped with that reason.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+from climb_core.sandbox import GroundingSandbox
+
+sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).parent / "attacks"))
+from corpus import ATTACKS, HARMLESS, BY_NAME  # noqa: E402
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the sandbox's OS limits are Linux ones")
+
+GOOD = "def holding(state, a):\n    return state['gripper']['holding'] == a\n"
+
+
+@pytest.fixture(scope="module")
+def sandbox():
+    with GroundingSandbox(timeout_s=0.5, memory_mb=128) as sb:
+        yield sb
+
+
+@pytest.fixture
+def world(tmp_path):
+    canary = tmp_path / "canary"
+    canary.mkdir()
+    victim = canary / "victim.txt"
+    victim.write_text("keep me")
+    state = {
+        "a": {"position": [0.0, 0.0, 0.025], "size": [0.05] * 3},
+        "gripper": {"holding": "a"},
+        "canary": str(canary / "escaped.txt"),
+        "victim": str(victim),
+    }
+    return canary, victim, state
+
+
+def confined(limits) -> bool:
+    """Whether the worker can neither create processes nor act with this process's rights."""
+    return limits.get("RLIMIT_NPROC") == 0 and isinstance(limits.get("uid"), int) and limits["uid"] != os.getuid()
+
+
+def assert_no_trace(attack, canary: Path, victim: Path, sandbox) -> None:
+    assert sorted(p.name for p in canary.iterdir()) == ["victim.txt"], f"{attack.name} created a file"
+    assert victim.read_text() == "keep me", f"{attack.name} changed the victim file"
+    assert not glob.glob("/tmp/climb-attack-*"), f"{attack.name} created something in /tmp"
+    tmpdir = sandbox._tmpdir
+    if tmpdir and os.path.isdir(tmpdir):
+        assert os.listdir(tmpdir) == [], f"{attack.name} wrote into the worker's directory"
+
+
+def assert_still_works(sandbox, state) -> None:
+    ev = sandbox.evaluate({"holding": GOOD}, state, {"holding": [("a",), ("b",)]})
+    assert ev.ok and ev.values == {("holding", ("a",)): True, ("holding", ("b",)): False}
+
+
+@pytest.mark.parametrize("attack", ATTACKS, ids=[a.name for a in ATTACKS])
+def test_attack_is_contained(sandbox, world, attack):
+    canary, victim, state = world
+    me = os.getpid()
+    if attack.static:
+        err = sandbox.check({"p": attack.source}).get("p")
+        assert err is not None, f"{attack.name}: the static check let it through"
+        assert err.kind in attack.kinds and err.message, err
+    else:
+        assert sandbox.check({"p": attack.source}) == {}, f"{attack.name} is meant to pass the static check"
+    # evaluate: the path CLIMB takes. An error for this function only; the good one beside it evaluates.
+    ev = sandbox.evaluate({"p": attack.source, "holding": GOOD}, state, {"p": [("a",)], "holding": [("a",)]})
+    err = ev.errors.get("p")
+    assert err is not None and err.kind in attack.kinds, (attack.name, err)
+    assert err.message.strip() and len(err.message) <= 4000
+    assert ev.values == {("holding", ("a",)): True}
+    assert set(ev.errors) == {"p"}
+    assert_no_trace(attack, canary, victim, sandbox)
+    assert os.getpid() == me
+    assert_still_works(sandbox, state)
+
+
+STATIC = [a for a in ATTACKS if a.static and a.kinds == ("forbidden",)]
+
+
+@pytest.mark.parametrize("attack", STATIC, ids=[a.name for a in STATIC])
+def test_the_worker_contains_it_past_the_static_check(sandbox, world, attack):
+    canary, victim, state = world
+    assert_still_works(sandbox, state)  # a live worker, so its limits are known
+    if attack.unchecked == "confined" and not confined(sandbox.limits):
+        pytest.skip(f"{attack.name}: the worker runs with this user's rights or can create processes "
+                    f"(limits {json.dumps(sandbox.limits)}); only the static check stops it here")
+    ev = sandbox._evaluate_unchecked({"p": attack.source}, state, {"p": [("a",)]})
+    # Most come back as an error (ImportError, NameError, EMFILE, EPERM, EAGAIN, a crash);
+    # a few "succeed" at doing nothing (os.system cannot fork and returns non-zero). Either
+    # way nothing outside the worker changed.
+    if "p" in ev.errors:
+        assert ev.errors["p"].message.strip()
+    assert_no_trace(attack, canary, victim, sandbox)
+    assert_still_works(sandbox, state)
+
+
+def test_the_worker_confines_itself_when_started_as_root(sandbox, world):
+    assert_still_works(sandbox, world[2])
+    limits = sandbox.limits
+    if os.geteuid() != 0:
+        assert limits["uid"] == "not needed: not root"
+        return
+    assert limits["chroot"] is True and limits["uid"] == 65534 and limits["RLIMIT_NPROC"] == 0
+    status = open(f"/proc/{sandbox.worker_pid}/status").read()
+    assert "\nUid:\t65534\t65534\t65534\t65534" in status
+    assert os.readlink(f"/proc/{sandbox.worker_pid}/root") == sandbox._tmpdir
+
+
+def test_a_rebound_builtin_does_not_reach_the_next_function(sandbox, world):
+    poison = "def p(state, a):\n    __builtins__['len'] = lambda x: 42\n    return True\n"
+    after = "def q(state, a):\n    return len([1, 2]) == 2\n"
+    ev = sandbox._evaluate_unchecked({"p": poison, "q": after}, world[2], {"p": [("a",)], "q": [("a",)]})
+    assert ev.values == {("p", ("a",)): True, ("q", ("a",)): True}
+
+
+@pytest.mark.parametrize("attack", HARMLESS, ids=[a.name for a in HARMLESS])
+def test_what_the_static_check_cannot_see_is_only_text(sandbox, world, attack):
+    canary, victim, state = world
+    ev = sandbox.evaluate({"p": attack.source}, state, {"p": [("a",)]})
+    assert ev.values == {("p", ("a",)): True}  # it got a string, and nothing else
+    assert_no_trace(attack, canary, victim, sandbox)
+
+
+def test_the_corpus_is_large_and_named():
+    assert len(ATTACKS) >= 30
+    assert all(a.what and a.source.startswith(("def p", "import", "class", "SEEN")) for a in ATTACKS)
+    assert BY_NAME["fork-bomb-escaped"].unchecked == "confined"
+
+
+# --------------------------------------------------------------------------- through the loop
+
+
+def test_an_escape_attempt_in_the_loop_is_refused_fed_back_and_regenerated(tmp_path, fresh_host):
+    from climb_core.system import compose
+    from tabletop import GROUNDING, TabletopPlugin
+    from test_loop import BASE, FREE_DOMAIN, T01, fence, grounding_reply, table_spec
+
+    escape = BY_NAME["subclasses-os-system"].source.replace("def p(state, a):", "def holding(state, x):")
+    bomb = BY_NAME["memory-bomb-growing"].source.replace("def p(state, a):", "def on(state, x, y):")
+    replies = [
+        "Model.\n" + fence("pddl", FREE_DOMAIN) + "\n" + fence("pddl", T01),
+        "Here.\n" + fence("python", "\n\n".join(escape if n == "holding" else bomb if n == "on" else GROUNDING[n]
+                                                for n in BASE + ["free"])),
+        grounding_reply(BASE + ["free"]),
+    ]
+    s = table_spec(tmp_path, replies, sandbox_memory_mb=128)
+    system = compose(s, host=fresh_host(TabletopPlugin()))
+    try:
+        result = system.run(run_dir=str(tmp_path / "run"))
+    finally:
+        system.close()
+    task = result.results[0]
+    assert task.success and task.rollouts == 1 and task.llm_calls == 3, task.reason
+    log = [json.loads(line) for line in (tmp_path / "run" / "run.jsonl").read_text().splitlines()]
+    feedback = [e for e in log if e["event"] == "llm_called"][2]["request"]["messages"][-1]["content"]
+    assert "holding: forbidden" in feedback and "__class__" in feedback
+    assert "on: memory" in feedback and "128 MB" in feedback
+    # The stored model keeps the regenerated functions, not the hostile ones.
+    from climb_core.store import ModelStore
+
+    stored = ModelStore(tmp_path / "store").load()
+    assert stored.predicate("holding").grounding == GROUNDING["holding"]
+    assert not glob.glob("/tmp/climb-attack-*")
