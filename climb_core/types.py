@@ -167,8 +167,11 @@ class Skill:
 class CameraImage:
     """One camera frame with what is needed to read geometry from it.
 
-    ``intrinsics`` is the 3x3 camera matrix (row-major nested tuples), ``extrinsics``
-    the 4x4 camera-to-world transform; ``pixels`` is an HxWx3 uint8 array.
+    ``intrinsics`` is the 3x3 camera matrix K (row-major nested tuples) in OpenCV's
+    convention: pixel (u, v) = K·(x/z, y/z, 1) with the centre of the top-left pixel at
+    (0, 0). ``extrinsics`` is the 4x4 camera-to-world transform of the OpenCV camera
+    frame (x right, y down, z forward along the optical axis). ``pixels`` is an HxWx3
+    uint8 RGB array.
     """
 
     name: str
