@@ -1,0 +1,37 @@
+"""The ``pybullet`` plugin: what the entry point loads.
+
+Registers the ``pybullet`` environment, the ``panda`` skill library and the
+``blocksworld-pp`` task suite. Nothing imported here imports pybullet, numpy or OpenCV:
+they are imported when a world is first reset, so ``climb-cli`` starts fast.
+"""
+
+from __future__ import annotations
+
+import climb_core
+from climb_pybullet import world
+from climb_pybullet.skills import PandaSkills
+from climb_pybullet.world import BlocksworldPPSuite, PyBulletWorld
+
+
+@climb_core.hookimpl
+def register_environments(register):
+    """The PyBullet tabletop with the Franka Panda."""
+    register(PyBulletWorld, name="pybullet")
+
+
+@climb_core.hookimpl
+def register_skill_libraries(register):
+    """The Panda's ten BlocksWorld++ skills."""
+    register(PandaSkills, name="panda")
+
+
+@climb_core.hookimpl
+def register_task_suites(register):
+    """The BlocksWorld++ curriculum."""
+    register(BlocksworldPPSuite, name="blocksworld-pp")
+
+
+@climb_core.hookimpl
+def run_started(run, spec):
+    """Remember the run directory: ``frames: true`` writes its frames under it."""
+    world.CURRENT_RUN_DIR = run.run_dir

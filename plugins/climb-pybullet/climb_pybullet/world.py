@@ -1,0 +1,231 @@
+"""The ``pybullet`` environment and the ``blocksworld-pp`` task suite.
+
+``Task.initial_state`` of this world is ``{"blocks": [{"name": "b1", "index": 0,
+"position": [x, y, z], "yaw": rad}, ...]}`` (block ``index`` i has tag id i and the
+i-th colour), or ``{"count": n, "seed": s}`` for a randomised scattered layout.
+``Task.goal`` is ``{"relations": [["on", "b2", "b1"], ...]}``, checked on the continuous
+state by :func:`climb_pybullet.curriculum.goal_holds`.
+
+Only the standard library and climb_core are imported at the top: pybullet, numpy and
+Pillow are imported when a world is first reset.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import attrs
+
+from climb_core.errors import ClimbError
+from climb_core.types import CameraImage, ExecutionOutcome, GroundAction, Observation, Task, TaskObject
+from climb_pybullet import curriculum as C
+from climb_pybullet import reference
+
+#: The run directory of the current run, set by the plugin's ``run_started`` observer;
+#: ``frames: true`` writes there when no ``frames_dir`` is given.
+CURRENT_RUN_DIR: str | None = None
+
+
+@attrs.define
+class BlocksworldPPSuite:
+    """The BlocksWorld++ curriculum: ten tasks from a tower of three to a pyramid of ten.
+
+    :param seed: seeds every task's scattered initial scene (task k uses seed * 1000 + k).
+    """
+
+    seed: int = 0
+
+    name = "blocksworld-pp"
+    domain_description = reference.DESCRIPTION
+    ground_truth_domain = reference.DOMAIN
+    skill_library = "panda"
+
+    def tasks(self) -> list[Task]:
+        """The ten curriculum tasks, easiest first, each with its ground-truth problem."""
+        out = []
+        for k, (task_id, title, count, relations, words) in enumerate(C.CURRICULUM):
+            seed = self.seed * 1000 + k
+            blocks = C.layout(count, relations, seed)
+            state = C.layout_state(blocks)
+            names = ", ".join(f"{b['name']} ({state[b['name']]['colour']})" for b in blocks)
+            text = (f"{title}. {count} blocks stand scattered on the table: {names}. The hand is empty. {words}")
+            out.append(Task(
+                id=task_id, text=text, suite=self.name,
+                problem_pddl=reference.problem(task_id, state, relations),
+                initial_state={"blocks": blocks},
+                goal={"relations": relations, "tolerance": {"xy": C.TOL_XY, "z": C.TOL_Z}},
+                seed=seed,
+            ))
+        return out
+
+
+@attrs.define
+class PyBulletWorld:
+    """A Franka Panda at a table of 5 cm AprilTag cubes, simulated headless in PyBullet.
+
+    :param suite: the composed task suite (compose passes it).
+    :param skills: the composed skill library (compose passes it); its implementations
+        carry the actions out.
+    :param render: put a 640x480 top-down camera image in every observation (for
+        AprilTag perception); off, observations carry only the state.
+    :param frames: write a PNG frame after every action and an animated GIF per episode,
+        into ``frames_dir`` or else ``<run dir>/frames/<task id>/``.
+    :param frames_dir: where the frames go (a folder per task inside it).
+    :param gif_ms: the GIF's milliseconds per frame.
+    """
+
+    suite: Any = None
+    skills: Any = None
+    render: bool = False
+    frames: bool = False
+    frames_dir: str | None = None
+    gif_ms: int = 600
+
+    _sim: Any = attrs.field(default=None, init=False)
+    _task: Task | None = attrs.field(default=None, init=False)
+    _frame_dir: Path | None = attrs.field(default=None, init=False)
+    _frames: list = attrs.field(factory=list, init=False)
+    _steps: int = attrs.field(default=0, init=False)
+
+    # ------------------------------------------------------------------ contract
+
+    def reset(self, task: Task) -> Observation:
+        """Build the task's scene (a fresh simulation each time: same task, same start)."""
+        from climb_pybullet.sim import PandaSim
+
+        self._finish_episode()
+        init = task.initial_state
+        if "blocks" in init:
+            blocks = [dict(b) for b in init["blocks"]]
+        elif "count" in init:
+            blocks = C.layout(int(init["count"]), task.goal.get("relations", ()), int(init.get("seed", task.seed)))
+        else:
+            raise ClimbError(f"task {task.id}: the pybullet world needs initial_state 'blocks' or 'count'",
+                             hint='e.g. {"blocks": [{"name": "b1", "index": 0, "position": [0.5, 0, 0.025]}]}')
+        if self._sim is None:
+            self._sim = PandaSim()
+        self._sim.build(blocks)
+        self._task, self._steps = task, 0
+        self._start_episode(task)
+        return self.observe()
+
+    def objects(self) -> list[TaskObject]:
+        """The blocks of the current scene."""
+        return [TaskObject(name, "block") for name in (self._sim.blocks if self._sim else ())]
+
+    def execute(self, action: GroundAction) -> ExecutionOutcome:
+        """Carry ``action`` out with the skill library's motion; failures are outcomes."""
+        if self._task is None:
+            raise ClimbError("the pybullet world has no task yet", hint="call reset(task) first")
+        fn, arity = self._skill(action.name)
+        if fn is None:
+            names = ", ".join(s.name for s in self._skills().skills())
+            return ExecutionOutcome(False, f"{action}: the robot has no skill {action.name!r}; its skills are {names}")
+        if len(action.args) != arity:
+            return ExecutionOutcome(False, f"{action}: {action.name} takes {arity} blocks, not {len(action.args)}")
+        unknown = [a for a in action.args if a not in self._sim.blocks]
+        if unknown:
+            return ExecutionOutcome(False, f"{action}: there is no block {unknown[0]!r}; the blocks are "
+                                    f"{', '.join(self._sim.blocks)}")
+        if len(set(action.args)) != len(action.args):
+            return ExecutionOutcome(False, f"{action}: a block cannot be placed relative to itself")
+        self._steps += 1
+        try:
+            outcome = fn(self._sim, *action.args)
+        except Exception as exc:  # a simulator fault is this action's failure, not the run's
+            outcome = ExecutionOutcome(False, f"{action}: the simulation failed: {type(exc).__name__}: {exc}")
+        self._frame(f"{self._steps:03d}_{action.name}_{'_'.join(action.args)}")
+        return outcome
+
+    def observe(self) -> Observation:
+        """The continuous state, and the top-down camera image when ``render`` is on."""
+        if self._sim is None:
+            return Observation()
+        state = self._sim.state()
+        state["sim_time_s"] = round(self._sim.sim_time, 4)
+        images = (self.camera_image(),) if self.render else ()
+        return Observation(state=state, images=images)
+
+    def goal_reached(self) -> bool:
+        """Whether the task's goal relations hold in the simulated state (the goal checker)."""
+        if self._task is None:
+            return False
+        self._write_gif()
+        return C.goal_holds(self._sim.state(), self._task.goal)
+
+    def close(self) -> None:
+        """Write the last episode's GIF and disconnect the physics client."""
+        self._finish_episode()
+        if self._sim is not None:
+            self._sim.close()
+            self._sim = None
+
+    # ------------------------------------------------------------------ helpers
+
+    @property
+    def sim(self):
+        """The underlying :class:`climb_pybullet.sim.PandaSim` (tests, benchmarks)."""
+        return self._sim
+
+    def camera_image(self) -> CameraImage:
+        """The top-down 640x480 TinyRenderer image with its exact intrinsics and extrinsics."""
+        from climb_pybullet.sim import CAMERA, camera_model
+
+        rgb, _seg, _view, _proj = self._sim.render(CAMERA)
+        k, extrinsics = camera_model(CAMERA)
+        return CameraImage("top", rgb, k, extrinsics)
+
+    def _skills(self):
+        if self.skills is None:
+            from climb_pybullet.skills import PandaSkills
+
+            self.skills = PandaSkills()
+        return self.skills
+
+    def _skill(self, name: str):
+        lib = self._skills()
+        spec = next((s for s in lib.skills() if s.name == name), None)
+        fn = lib.implementation(name) if spec is not None else None
+        return fn, (spec.arity if spec is not None else 0)
+
+    # ------------------------------------------------------------------ frames
+
+    def _start_episode(self, task: Task) -> None:
+        self._frames, self._frame_dir = [], None
+        if not self.frames:
+            return
+        base = self.frames_dir or (os.path.join(CURRENT_RUN_DIR, "frames") if CURRENT_RUN_DIR else None)
+        if base is None:
+            base = os.path.join("runs", "frames")
+        folder = Path(base) / task.id
+        n = 2
+        while folder.exists() and any(folder.iterdir()):
+            folder = Path(base) / f"{task.id}-{n}"
+            n += 1
+        folder.mkdir(parents=True, exist_ok=True)
+        self._frame_dir = folder
+        self._frame("000_reset")
+
+    def _frame(self, label: str) -> None:
+        if self._frame_dir is None:
+            return
+        from PIL import Image
+
+        from climb_pybullet.sim import FRAME_CAMERA
+
+        rgb, *_ = self._sim.render(FRAME_CAMERA)
+        image = Image.fromarray(rgb)
+        image.save(self._frame_dir / f"frame_{label}.png")
+        self._frames.append(image)
+
+    def _write_gif(self) -> None:
+        if self._frame_dir is None or not self._frames:
+            return
+        first, *rest = self._frames
+        first.save(self._frame_dir / "episode.gif", save_all=True, append_images=rest, duration=self.gif_ms, loop=0)
+
+    def _finish_episode(self) -> None:
+        self._write_gif()
+        self._frames, self._frame_dir = [], None
