@@ -15,7 +15,8 @@ from climb_core.errors import PluginError, UnknownComponentError
 from climb_core.plugins import PluginHost, PluginLoadWarning
 from climb_core.types import PlannerResult, PlanStatus
 
-BUNDLED = {"climb-fast-downward", "climb-pyperplan", "climb-logical", "climb-litellm", "climb-pybullet", "climb-apriltag"}
+BUNDLED = {"climb-fast-downward", "climb-pyperplan", "climb-logical", "climb-litellm", "climb-pybullet", "climb-apriltag",
+           "climb-ur", "climb-mujoco"}
 
 
 @attrs.define

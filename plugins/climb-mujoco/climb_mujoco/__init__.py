@@ -1,0 +1,1 @@
+"""A headless MuJoCo twin of the UR cell, driven by the ``ur`` skill library."""

@@ -1,0 +1,112 @@
+"""The ``mujoco`` environment: the UR cell's MuJoCo twin, driven by the ``ur`` skills.
+
+The same :class:`climb_ur.skills.Workcell` and skill functions as the real arm run here,
+over :class:`climb_mujoco.sim.URSim` (the twin's ArmInterface). Tasks, layouts and the
+goal checker come from :mod:`climb_pybullet.curriculum` (shared, not copied). Only the
+standard library, attrs and climb_core are imported at the top; MuJoCo and numpy when a
+world is first reset.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import attrs
+
+from climb_core.errors import ClimbError
+from climb_core.types import ExecutionOutcome, GroundAction, Observation, Task, TaskObject
+
+
+@attrs.define
+class MujocoWorld:
+    """A UR5e-class arm with a parallel gripper at a table of 5 cm cubes, in MuJoCo (headless).
+
+    :param suite: the composed task suite (compose passes it).
+    :param skills: the composed skill library (compose passes it): the ``ur`` skills.
+    :param speed: the skills' travel speed (m/s).
+    :param slow_speed: the speed of the last centimetres of a grasp or place.
+    :param max_speed: the cap every command is checked against, as on the real arm.
+    :param workspace: ``{min: [x, y, z], max: [x, y, z]}``, the box every TCP target must be in.
+    :param verify: after placing a block, read the state and fail when it did not stay.
+    """
+
+    suite: Any = None
+    skills: Any = None
+    speed: float = 0.25
+    slow_speed: float = 0.05
+    max_speed: float = 0.5
+    workspace: dict | None = None
+    verify: bool = True
+
+    _sim: Any = attrs.field(default=None, init=False)
+    _task: Task | None = attrs.field(default=None, init=False)
+    _cell: Any = attrs.field(default=None, init=False)
+
+    def reset(self, task: Task) -> Observation:
+        """A fresh scene of the task's blocks, the arm parked, the hand open."""
+        from climb_pybullet import curriculum as C
+        from climb_ur.arm import SafetyLimits
+        from climb_ur.skills import SkillConfig, Workcell
+
+        from climb_mujoco.sim import URSim
+
+        init = task.initial_state
+        if "blocks" in init:
+            blocks = [dict(b) for b in init["blocks"]]
+        elif "count" in init:
+            blocks = C.layout(int(init["count"]), task.goal.get("relations", ()), int(init.get("seed", task.seed)))
+        else:
+            raise ClimbError(f"task {task.id}: the mujoco world needs initial_state 'blocks' or 'count'")
+        start = C.layout_state(blocks)
+        ws = self.workspace or {"min": [0.1, -0.6, 0.005], "max": [0.85, 0.6, 0.7]}
+        try:
+            limits = SafetyLimits.from_settings(ws, self.max_speed, 3.0)
+        except ValueError as exc:
+            raise ClimbError(f"mujoco: {exc}") from None
+        self._sim = URSim(limits, speed=self.speed)
+        self._sim.build(blocks, {b["name"]: start[b["name"]]["colour"] for b in blocks})
+        self._task = task
+        self._cell = Workcell(self._sim, config=SkillConfig(speed=self.speed, slow_speed=self.slow_speed, accel=1.0))
+        return self.observe()
+
+    def objects(self) -> list[TaskObject]:
+        return [TaskObject(n, "block") for n in (self._sim.blocks if self._sim else ())]
+
+    def execute(self, action: GroundAction) -> ExecutionOutcome:
+        """Carry ``action`` out with the ``ur`` skills on the twin."""
+        from climb_ur.arm import RobotStopped
+        from climb_ur.skills import URSkills, run_skill
+
+        if self._task is None:
+            raise ClimbError("the mujoco world has no task yet", hint="call reset(task) first")
+        if self.skills is None:
+            self.skills = URSkills()
+        cell = self._cell
+        cell.state = self._sim.state()
+        cell.perceive = self._sim.state if self.verify else None
+        try:
+            return run_skill(self.skills, cell, action.name, action.args)
+        except RobotStopped as exc:  # the twin has no stops; kept for symmetry with the real arm
+            return ExecutionOutcome(False, f"{action}: {exc}")
+        except Exception as exc:  # a simulator fault is this action's failure, not the run's
+            return ExecutionOutcome(False, f"{action}: the simulation failed: {type(exc).__name__}: {exc}")
+
+    def observe(self) -> Observation:
+        if self._sim is None:
+            return Observation()
+        state = self._sim.state()
+        state["sim_time_s"] = round(self._sim.sim_time, 4)
+        return Observation(state=state)
+
+    def goal_reached(self) -> bool:
+        from climb_pybullet import curriculum as C
+
+        return self._task is not None and C.goal_holds(self._sim.state(), self._task.goal)
+
+    @property
+    def sim(self):
+        """The underlying :class:`climb_mujoco.sim.URSim` (tests, benchmarks)."""
+        return self._sim
+
+    def close(self) -> None:
+        self._sim = None

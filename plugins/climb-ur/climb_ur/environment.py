@@ -1,0 +1,357 @@
+"""The ``ur`` environment: a UR arm, a Robotiq gripper and a camera at a table of tagged cubes.
+
+Nothing moves unless told twice: ``dry_run`` defaults to true (every command is checked
+against the safety limits and recorded, none is sent), and moving the hardware also
+needs ``armed: true``. A spec with ``dry_run: false`` and no ``armed: true`` does not
+compose.
+
+Where the skills read the blocks from:
+
+* ``camera`` set (with ``calibration``): a frame, read by the ``apriltag`` perception
+  (``climb_apriltag``), with the gripper's own state;
+* ``interface: fake``: the fake robot's scene (``climb_ur.fake``: kinematic, for
+  trying a spec end to end without a robot);
+* otherwise (a dry run without a camera): the task's stated initial scene.
+
+In a dry run nothing moves, so nothing new can be perceived: the skills read the
+scene of the start, with each block a skill placed moved to where it was put, and
+``goal_reached()`` is always false (the commands were checked, the goal was not made).
+
+Commands are logged one JSON object a line to ``command_log`` (default
+``<run dir>/ur-commands.jsonl``): ``{"task", "step", "action", "cmd", "pose", "speed",
+"accel", "sent", "dry_run" | "refused"}``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+from typing import Any, Mapping
+
+import attrs
+
+from climb_core.errors import ClimbError
+from climb_core.types import ExecutionOutcome, GroundAction, Observation, Task, TaskObject
+from climb_ur.arm import RobotStopped, SafetyLimits, down_pose
+from climb_ur.skills import NON_BLOCKS, SkillConfig, Workcell, run_skill
+
+#: The run directory of the current run (set by the plugin's ``run_started`` observer).
+CURRENT_RUN_DIR: str | None = None
+
+INTERFACES = ("rtde", "fake")
+GRIPPERS = ("robotiq", "none")
+
+
+def _blocks_from_task(task: Task) -> dict[str, Any]:
+    from climb_pybullet import curriculum as C
+
+    init = task.initial_state
+    if "blocks" in init:
+        blocks = [dict(b) for b in init["blocks"]]
+    elif "count" in init:
+        blocks = C.layout(int(init["count"]), task.goal.get("relations", ()), int(init.get("seed", task.seed)))
+    else:
+        raise ClimbError(f"task {task.id}: the ur world needs the task's initial_state 'blocks' or 'count' "
+                         "to know the scene without a camera", hint="set camera and calibration, or use a blocksworld-pp task")
+    state = C.layout_state(blocks)
+    state.pop("gripper", None)
+    return state
+
+
+@attrs.define
+class UREnvironment:
+    """A Universal Robots arm (e-Series or CB3, through ``ur_rtde``) with a Robotiq 2F
+    gripper and a camera, at a table of 5 cm AprilTag cubes.
+
+    :param suite: the composed task suite (compose passes it).
+    :param skills: the composed skill library (compose passes it): the ``ur`` skills.
+    :param host: the robot's address (the Robotiq URCap listens on the same host).
+    :param interface: ``rtde`` (the real robot, through ur_rtde) or ``fake`` (an
+        in-process kinematic fake of the robot and its gripper socket, for trying a spec).
+    :param dry_run: check and record every command, send none (the default).
+    :param armed: the arming switch: moving the hardware needs ``dry_run: false`` and
+        ``armed: true``.
+    :param workspace: ``{min: [x, y, z], max: [x, y, z]}``: the box (base frame, metres)
+        every TCP target must be inside.
+    :param max_speed: the cap on tool speed (m/s); a faster command is refused.
+    :param max_accel: the cap on tool acceleration (m/s^2).
+    :param speed: the skills' travel speed (m/s), at most ``max_speed``.
+    :param slow_speed: the skills' speed for the last centimetres of a grasp or place.
+    :param accel: the skills' acceleration (m/s^2), at most ``max_accel``.
+    :param gripper: ``robotiq`` (the URCap socket) or ``none``.
+    :param gripper_port: the URCap socket's port.
+    :param camera: the OpenCV ``VideoCapture`` source: a device index (``"0"``), a path or a URL.
+    :param calibration: the camera calibration file (see ``climb_ur.camera``).
+    :param tag_size_m: the side of the tags' black squares.
+    :param park: where the TCP waits between skills ``[x, y, z]`` (pointing down).
+    :param poll_s: seconds between polls of the robot's state during a move.
+    :param move_timeout_s: a move not finished after this is stopped and fails.
+    :param verify: after placing a block, perceive again and fail when it did not stay.
+    :param command_log: where the command log goes (default ``<run dir>/ur-commands.jsonl``).
+    """
+
+    suite: Any = None
+    skills: Any = None
+    host: str = ""
+    interface: str = "rtde"
+    dry_run: bool = True
+    armed: bool = False
+    workspace: dict | None = None
+    max_speed: float = 0.25
+    max_accel: float = 1.2
+    speed: float = 0.15
+    slow_speed: float = 0.04
+    accel: float = 0.5
+    gripper: str = "robotiq"
+    gripper_port: int = 63352
+    camera: str | None = None
+    calibration: str | None = None
+    tag_size_m: float = 0.04
+    park: list | None = None
+    poll_s: float = 0.008
+    move_timeout_s: float = 30.0
+    verify: bool = True
+    command_log: str | None = None
+
+    limits: SafetyLimits = attrs.field(init=False)
+    arm: Any = attrs.field(default=None, init=False)
+    fake_robot: Any = attrs.field(default=None, init=False)
+    _server: Any = attrs.field(default=None, init=False)
+    _camera: Any = attrs.field(default=None, init=False)
+    _perception: Any = attrs.field(default=None, init=False)
+    _task: Task | None = attrs.field(default=None, init=False)
+    _scene: dict = attrs.field(factory=dict, init=False)
+    _cell: Any = attrs.field(default=None, init=False)
+    _stopped: str | None = attrs.field(default=None, init=False)
+    _step: int = attrs.field(default=0, init=False)
+    _logged: int = attrs.field(default=0, init=False)
+    _last_image: Any = attrs.field(default=None, init=False)
+
+    def __attrs_post_init__(self) -> None:
+        if self.interface not in INTERFACES:
+            raise ClimbError(f"ur: interface must be one of {', '.join(INTERFACES)}, not {self.interface!r}")
+        if self.gripper not in GRIPPERS:
+            raise ClimbError(f"ur: gripper must be one of {', '.join(GRIPPERS)}, not {self.gripper!r}")
+        if not self.dry_run and not self.armed:
+            raise ClimbError("ur: dry_run is false but the arm is not armed: nothing will move",
+                             hint="to move the hardware set both dry_run: false and armed: true (see docs/real-robot.md)")
+        try:
+            self.limits = SafetyLimits.from_settings(self.workspace, self.max_speed, self.max_accel)
+        except ValueError as exc:
+            raise ClimbError(f"ur: {exc}") from None
+        for what, value, cap, name in (("speed", self.speed, self.max_speed, "max_speed"),
+                                       ("slow_speed", self.slow_speed, self.max_speed, "max_speed"),
+                                       ("accel", self.accel, self.max_accel, "max_accel")):
+            if value > cap:
+                raise ClimbError(f"ur: {what} {value} is {value - cap:.3f} over the cap {name} = {cap}",
+                                 hint=f"lower {what} or raise {name}")
+        if not self.dry_run and self.interface == "rtde":
+            if not self.host:
+                raise ClimbError("ur: moving the real robot needs its address", hint="set host: <robot IP>")
+            if not self.camera:
+                raise ClimbError("ur: a robot that moves needs a camera to see the blocks",
+                                 hint="set camera and calibration (see docs/real-robot.md)")
+        if self.camera and not self.calibration:
+            raise ClimbError("ur: a camera needs its calibration file", hint="set calibration: <file>.yaml")
+        park = tuple(float(v) for v in (self.park or SkillConfig().park))
+        if len(park) != 3:
+            raise ClimbError(f"ur: park is [x, y, z], got {self.park!r}")
+        problems = self.limits.violations(down_pose(*park), self.speed, self.accel)
+        if problems:
+            raise ClimbError(f"ur: the parking pose {list(park)} is outside the safety limits: {'; '.join(problems)}")
+
+    # ------------------------------------------------------------------ connecting
+
+    def _config(self) -> SkillConfig:
+        return SkillConfig(speed=self.speed, slow_speed=self.slow_speed, accel=self.accel,
+                           park=tuple(float(v) for v in (self.park or SkillConfig().park)))
+
+    def _connect(self) -> None:
+        if self.arm is not None:
+            return
+        from climb_ur.driver import URArm, VirtualGripper
+
+        log: list = []
+        control = receive = None
+        if self.interface == "fake":
+            from climb_ur import fake
+
+            self.fake_robot = fake.FakeUR()
+            host = self.host or "fake"
+            fake.ROBOTS[host] = self.fake_robot
+            control_cls, receive_cls = fake.FakeRTDEControlInterface, fake.FakeRTDEReceiveInterface
+        else:
+            host = self.host
+            control_cls = receive_cls = None
+            if host:
+                try:
+                    receive_cls = importlib.import_module("rtde_receive").RTDEReceiveInterface
+                    if not self.dry_run:
+                        control_cls = importlib.import_module("rtde_control").RTDEControlInterface
+                except ImportError as exc:
+                    raise ClimbError(f"ur: cannot import ur_rtde ({exc})", hint="pip install ur_rtde") from None
+        try:
+            if receive_cls is not None and host:
+                receive = receive_cls(host)
+            if not self.dry_run:
+                control = control_cls(host)
+        except Exception as exc:  # ur_rtde raises RuntimeError when the robot is not there
+            raise ClimbError(f"ur: cannot connect to the robot at {host}: {exc}",
+                             hint="check the address, that the robot is on and in remote control, or try URSim") from None
+        if self.dry_run or self.gripper == "none":
+            grip: Any = VirtualGripper(log)
+        else:
+            from climb_ur.robotiq import RobotiqGripper
+
+            ghost, gport = host, self.gripper_port
+            if self.interface == "fake":
+                self._server = fake.FakeRobotiqServer(self.fake_robot)
+                ghost, gport = "127.0.0.1", self._server.port
+            grip = RobotiqGripper(ghost, gport, poll_s=0.0 if self.interface == "fake" else 0.01)
+            try:
+                grip.activate()
+            except Exception as exc:
+                raise ClimbError(f"ur: the Robotiq gripper at {ghost}:{gport}: {exc}") from None
+        self.arm = URArm(control, receive, grip, self.limits, dry_run=self.dry_run, speed=self.speed, accel=self.accel,
+                         poll_s=0.0 if self.interface == "fake" else self.poll_s, timeout_s=self.move_timeout_s,
+                         log=log, start_pose=None if receive is not None else down_pose(*self._config().park))
+        if self.camera:
+            from climb_ur.camera import OpenCVCamera, load_calibration
+
+            try:
+                self._camera = OpenCVCamera(self.camera, load_calibration(self.calibration))
+            except ValueError as exc:
+                raise ClimbError(f"ur: {exc}") from None
+
+    # ------------------------------------------------------------------ perceiving
+
+    def _camera_blocks(self) -> dict[str, Any]:
+        if self._perception is None:
+            from climb_apriltag.perception import AprilTagPerception
+
+            self._perception = AprilTagPerception(tag_size_m=self.tag_size_m, unseen="last-known")
+        image = self._camera.frame(self.arm.tcp_pose())
+        self._last_image = image
+        known = {k: {"tag_id": v.get("tag_id")} for k, v in self._scene.items() if isinstance(v, Mapping)}
+        got = self._perception.perceive(Observation(state=known, images=(image,)))
+        return {k: dict(v) for k, v in got.items() if k not in NON_BLOCKS and isinstance(v, Mapping) and "position" in v}
+
+    def _blocks_now(self) -> dict[str, Any]:
+        if self.dry_run:
+            return {k: dict(v) for k, v in self._scene.items()}
+        if self._camera is not None:
+            return self._camera_blocks()
+        if self.fake_robot is not None:
+            return self.fake_robot.state()
+        return {k: dict(v) for k, v in self._scene.items()}
+
+    def _state(self) -> dict[str, Any]:
+        state: dict[str, Any] = self._blocks_now()
+        g = self.arm.gripper_state()
+        held = self._cell.held if self._cell is not None else None
+        state["gripper"] = {"open": bool(g.open and held is None), "holding": held,
+                            "tcp": [round(v, 5) for v in self.arm.tcp_pose()[:3]], "width": round(g.width, 4)}
+        state["joints"] = [round(v, 5) for v in self.arm.joints()]
+        state["camera"] = {"tag_size_m": self.tag_size_m, "tag_family": "tag36h11"}
+        return state
+
+    # ------------------------------------------------------------------ contract
+
+    def reset(self, task: Task) -> Observation:
+        """Connect (first time), check the robot is not stopped, and read the scene."""
+        self._connect()
+        reason = self.arm.stop_reason()
+        if reason:
+            raise ClimbError(f"ur: {reason}; not starting task {task.id}", hint="clear the stop on the teach pendant first")
+        self._task, self._stopped, self._step = task, None, 0
+        if self.fake_robot is not None:
+            self.fake_robot.blocks = {k: dict(v) for k, v in _blocks_from_task(task).items()}
+            self.fake_robot.held = None
+        if self._camera is not None:
+            self._scene = _blocks_from_task(task) if task.initial_state else {}
+            self._scene = self._camera_blocks()
+        elif self.fake_robot is not None:
+            self._scene = self.fake_robot.state()
+        else:
+            self._scene = _blocks_from_task(task)
+        self._cell = Workcell(self.arm, config=self._config())
+        self._flush("reset")
+        return self.observe()
+
+    def objects(self) -> list[TaskObject]:
+        """The blocks of the scene."""
+        return [TaskObject(name, "block") for name in self._scene]
+
+    def execute(self, action: GroundAction) -> ExecutionOutcome:
+        """Carry ``action`` out with the ``ur`` skills; failures and stops are outcomes."""
+        if self._task is None:
+            raise ClimbError("the ur world has no task yet", hint="call reset(task) first")
+        if self._stopped:
+            return ExecutionOutcome(False, f"{action}: not started: {self._stopped}")
+        self._step += 1
+        cell = self._cell
+        cell.state = self._state()
+        cell.perceive = self._blocks_now if (self.verify and not self.dry_run) else None
+        cell.last_place = None
+        if self.skills is None:
+            from climb_ur.skills import URSkills
+
+            self.skills = URSkills()
+        try:
+            outcome = run_skill(self.skills, cell, action.name, action.args)
+        except RobotStopped as exc:
+            self._stopped = str(exc)
+            outcome = ExecutionOutcome(False, f"{action}: {exc}")
+        if self.dry_run and cell.last_place is not None:
+            ob, target = cell.last_place
+            if ob in self._scene:
+                self._scene[ob] = dict(self._scene[ob], position=[round(v, 5) for v in target])
+        self._flush(str(action))
+        return outcome
+
+    def observe(self) -> Observation:
+        """The blocks, the gripper (``open``, ``holding``, ``tcp``, ``width``), the joints,
+        and the camera frame when there is a camera."""
+        if self.arm is None:
+            return Observation()
+        state = self._state()
+        images = (self._last_image,) if self._last_image is not None else ()
+        return Observation(state=state, images=images)
+
+    def goal_reached(self) -> bool:
+        """The goal checker on the perceived state; always false in a dry run."""
+        if self._task is None or self.dry_run or self._stopped:
+            return False
+        from climb_pybullet import curriculum as C
+
+        return C.goal_holds(self._state(), self._task.goal)
+
+    def close(self) -> None:
+        """Disconnect (stopping the control script), close the gripper socket and the camera."""
+        for part in (self.arm, self._server, self._camera):
+            if part is not None:
+                try:
+                    part.close()
+                except Exception:
+                    pass
+        self.arm = self._server = self._camera = None
+
+    # ------------------------------------------------------------------ the command log
+
+    @property
+    def commands(self) -> list[dict]:
+        """Every command of this environment so far (sent, dry-run or refused)."""
+        return list(self.arm.log) if self.arm is not None else []
+
+    def _flush(self, action: str) -> None:
+        log = self.arm.log
+        new, self._logged = log[self._logged:], len(log)
+        path = self.command_log or (os.path.join(CURRENT_RUN_DIR, "ur-commands.jsonl") if CURRENT_RUN_DIR else None)
+        if not new or not path:
+            return
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        with open(path, "a") as f:
+            for entry in new:
+                f.write(json.dumps({"task": self._task.id if self._task else None, "step": self._step,
+                                    "action": action, **entry}) + "\n")
