@@ -126,7 +126,8 @@ def test_strict_mode_re_raises_a_registration_failure(monkeypatch):
 
     monkeypatch.setenv("CLIMB_STRICT_PLUGINS", "1")
     with pytest.raises(PluginError, match="cannot register"):
-        PluginHost.load(extra=[("raises", Raises())])
+        # No entry points: in strict mode any other broken install would raise first.
+        PluginHost.load(entry_points=[], extra=[("raises", Raises())])
 
 
 def _cli(*args, env=None):
