@@ -3,6 +3,7 @@
 # skill library that drives the real arm drives the simulated UR5e, and the goal
 # checker (climb_pybullet.curriculum) reads the simulated state.
 #   climb-cli compose specs/mujoco-ur-known.yaml
+# With the scene camera and AprilTag perception instead: specs/mujoco-ur-known-apriltag.yaml.
 name: mujoco-ur-known
 suite: {backend: blocksworld-pp, seed: 0}
 environment: {backend: mujoco, speed: 0.25}

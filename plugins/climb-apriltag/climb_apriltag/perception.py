@@ -62,7 +62,8 @@ class AprilTagPerception:
 
     A block that is not seen now (occluded, held, out of view) is, with
     ``unseen="last-known"`` (the default), reported at the pose it was last seen at,
-    with ``"seen": false``; a block never seen is absent. With ``unseen="absent"`` it
+    with ``"seen": false`` — except the block the gripper reports holding, which is
+    reported at the gripper's TCP with ``"held": true``; a block never seen is absent. With ``unseen="absent"`` it
     is left out. When the observation state lists tagged objects (``tag_id``
     entries), remembered blocks it does not list are forgotten (a new task); call
     :meth:`forget` to drop the memory explicitly.
@@ -153,9 +154,15 @@ class AprilTagPerception:
             self._memory = {k: v for k, v in self._memory.items() if k in listed}
         for name, obj in seen.items():
             self._memory[name] = obj
+        held = _held(state)
         for name in sorted(set(seen) | (set(self._memory) if self.unseen == "last-known" else set())):
             if name in seen:
                 out[name] = dict(seen[name], seen=True)
+            elif name == held:
+                # The hand hides a held block's tag; the robot knows it holds it, so its
+                # last pose on the table would be a false claim. It is where the gripper is.
+                out[name] = dict(self._memory[name], position=list(_tcp(state, self._memory[name]["position"])),
+                                 seen=False, held=True)
             else:
                 out[name] = dict(self._memory[name], seen=False)
         for key in self.passthrough:
@@ -269,3 +276,14 @@ class AprilTagPerception:
                 obj["level"] = level  # 1: on the table, 2: on one block, ...
             results.append(dict(entry, kept=True, model=model, object=obj))
         return results
+
+
+def _held(state: Mapping[str, Any]) -> str | None:
+    gripper = state.get("gripper")
+    return gripper.get("holding") if isinstance(gripper, Mapping) else None
+
+
+def _tcp(state: Mapping[str, Any], fallback) -> list:
+    gripper = state.get("gripper")
+    tcp = gripper.get("tcp") if isinstance(gripper, Mapping) else None
+    return list(tcp[:3]) if tcp is not None and len(tcp) >= 3 else list(fallback)

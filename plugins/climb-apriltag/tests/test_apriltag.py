@@ -291,3 +291,16 @@ def test_pose_from_a_tag_warped_by_a_known_homography(eye, up, tilt_deg):
     print(f"    perceived centre {err_mm:.2f} mm, rotation {rot:.2f} deg, snapped {block['snapped']}")
     assert block["snapped"] == (tilt_deg == 0.0)
     assert err_mm < 3.0 and rot < 1.5
+
+
+def test_a_held_block_is_where_the_gripper_is_not_where_it_was_last_seen():
+    from climb_apriltag.perception import AprilTagPerception
+    from climb_core.types import Observation
+
+    perception = AprilTagPerception(tag_size_m=0.04)
+    perception._memory["b1"] = {"position": [0.5, 0.0, 0.025], "tag_id": 0}
+    state = {"b1": {"tag_id": 0}, "gripper": {"holding": "b1", "tcp": [0.4, 0.1, 0.3]}}
+    out = perception.perceive(Observation(state=state))
+    assert out["b1"]["position"] == [0.4, 0.1, 0.3] and out["b1"]["held"] and not out["b1"]["seen"]
+    state["gripper"] = {"holding": None, "tcp": [0.4, 0.1, 0.3]}
+    assert perception.perceive(Observation(state=state))["b1"]["position"] == [0.5, 0.0, 0.025]

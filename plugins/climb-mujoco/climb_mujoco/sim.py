@@ -13,14 +13,29 @@ The grasp: the fingers close under a force limit; when both touch one block, a w
 between the hand and that block is switched on (as the PyBullet twin's fixed
 constraint), and off on release. Frames are the curriculum's: base at the origin on the
 table top (z = 0), +x away from the robot, +y to its left.
+
+Each cube's top face carries AprilTag 36h11 tag ``index`` (as in the PyBullet world: the
+tag with a one-cell white border over the whole 5 cm face, so the black square is
+``TAG_SIZE_M = 0.04`` m; the tag image's right along the block's +x, its top along +y),
+a thin textured box whose PNG texture is handed to MuJoCo as an in-memory asset. The
+scene camera ``CAMERA`` looks straight down on the table; :meth:`URSim.camera_image`
+renders it (EGL; ``MUJOCO_GL`` is set to ``egl`` on Linux when unset, before MuJoCo is
+imported) with its exact OpenCV intrinsics and extrinsics.
 """
 
 from __future__ import annotations
 
+import functools
 import math
+import os
+import sys
 from typing import Any, Sequence
 
 import numpy as np
+
+# MuJoCo picks its OpenGL backend when it is first imported: headless EGL unless told otherwise.
+if sys.platform.startswith("linux") and "mujoco" not in sys.modules:
+    os.environ.setdefault("MUJOCO_GL", "egl")
 
 from climb_ur.arm import GripperState, MotionFailed, SafetyLimits, rotvec_to_matrix
 
@@ -37,15 +52,79 @@ FINGER_OPEN = 0.0425  # each finger's travel: 85 mm between the fingers when ope
 RGB = {"red": (0.86, 0.16, 0.16), "green": (0.16, 0.67, 0.24), "blue": (0.16, 0.31, 0.86), "yellow": (0.92, 0.82, 0.16),
        "orange": (0.94, 0.51, 0.12), "purple": (0.55, 0.24, 0.71), "cyan": (0.16, 0.78, 0.82), "magenta": (0.86, 0.2, 0.67),
        "brown": (0.51, 0.31, 0.16), "pink": (0.98, 0.63, 0.75), "lime": (0.63, 0.9, 0.24), "navy": (0.12, 0.16, 0.47)}
+#: Side of a tag's black square (8 of the 10 cells across the 5 cm top face, as in the PyBullet world).
+TAG_SIZE_M = SIZE * 8 / 10
+#: The scene camera: straight down over the table (the PyBullet world's top-down view), image up along +x.
+CAMERA = {"name": "top", "pos": (0.5, 0.0, 0.9), "xyaxes": (0.0, -1.0, 0.0, 1.0, 0.0, 0.0), "fovy": 45.0,
+          "width": 640, "height": 480}
+
+
+def import_mujoco():
+    """``import mujoco``, with a clear error when its OpenGL backend cannot load (MuJoCo
+    loads the backend ``MUJOCO_GL`` names at import: e.g. ``osmesa`` without libOSMesa)."""
+    try:
+        import mujoco
+    except ImportError:
+        raise
+    except Exception as exc:
+        from climb_core.errors import ClimbError
+
+        raise ClimbError(f"mujoco: importing MuJoCo failed with MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r}: "
+                         f"{type(exc).__name__}: {exc}",
+                         hint="set MUJOCO_GL=egl (headless rendering through libEGL), or MUJOCO_GL=disable when "
+                              "no camera images are needed") from None
+    return mujoco
+
+
+@functools.lru_cache(maxsize=64)
+def tag_png(tag_id: int) -> bytes:
+    """Tag ``tag_id`` of AprilTag 36h11 with a one-cell white border, as PNG bytes (160x160)."""
+    import cv2
+
+    from climb_pybullet.assets import tag_image
+
+    ok, buf = cv2.imencode(".png", tag_image(int(tag_id)))
+    if not ok:  # pragma: no cover
+        raise RuntimeError(f"could not encode the texture of tag {tag_id}")
+    return buf.tobytes()
+
+
+def camera_model(cam: dict | None = None, pos=None, xmat=None) -> tuple[tuple, tuple]:
+    """``(K, T)`` of camera ``cam``: OpenCV intrinsics (pixel centres at integers) and the
+    camera-to-world transform of the OpenCV camera frame (x right, y down, z forward).
+
+    MuJoCo renders a pinhole with ``fy = (H/2) / tan(fovy/2)``, ``fx = fy`` and the
+    principal point at the image centre, ``((W-1)/2, (H-1)/2)`` in this convention
+    (measured from rendered edges to within 0.05 px). Its camera frame looks along -z
+    with y up (OpenGL's): the OpenCV frame is it turned by ``diag(1, -1, -1)``. ``pos``
+    and ``xmat`` (``data.cam_xpos`` / ``cam_xmat``) default to ``cam``'s fixed pose.
+    """
+    cam = cam or CAMERA
+    w, h = int(cam["width"]), int(cam["height"])
+    f = (h / 2.0) / math.tan(math.radians(float(cam["fovy"])) / 2.0)
+    k = ((f, 0.0, (w - 1) / 2.0), (0.0, f, (h - 1) / 2.0), (0.0, 0.0, 1.0))
+    if xmat is None:
+        xa = np.array(cam["xyaxes"][:3], float)
+        ya = np.array(cam["xyaxes"][3:], float)
+        xa /= np.linalg.norm(xa)
+        ya = ya - xa * (xa @ ya)
+        ya /= np.linalg.norm(ya)
+        xmat = np.column_stack([xa, ya, np.cross(xa, ya)])
+    t = np.eye(4)
+    t[:3, :3] = np.asarray(xmat, float).reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
+    t[:3, 3] = cam["pos"] if pos is None else np.asarray(pos, float)
+    return k, tuple(tuple(float(v) for v in row) for row in t)
 
 
 def _quat_x(angle: float) -> str:
     return f"{math.cos(angle / 2):.9f} {math.sin(angle / 2):.9f} 0 0"
 
 
-def build_mjcf(blocks: Sequence[dict]) -> str:
-    """The scene's MJCF: table, arm, gripper, and ``blocks`` (each ``{"name", "position",
-    "yaw", "colour"}``)."""
+def build_mjcf(blocks: Sequence[dict], camera: dict | None = None) -> str:
+    """The scene's MJCF: table, arm, gripper, the scene camera, and ``blocks`` (each
+    ``{"name", "position", "yaw", "colour", "tag_id"}``; the texture of tag i is the asset
+    ``tag_i.png``, see :func:`tag_png`)."""
+    cam = camera or CAMERA
     link_r = (0.06, 0.05, 0.04, 0.035, 0.035, 0.035)
     arm = ""
     close = ""
@@ -67,6 +146,10 @@ def build_mjcf(blocks: Sequence[dict]) -> str:
     hand += "</body>"
     body_xml = ""
     welds = ""
+    assets = ""
+    for tid in sorted({int(b.get("tag_id", 0)) for b in blocks}):
+        assets += (f'<texture name="tag_{tid}" type="2d" file="tag_{tid}.png"/>'
+                   f'<material name="tag_{tid}" texture="tag_{tid}" specular="0" shininess="0" rgba="1 1 1 1"/>')
     for b in blocks:
         x, y, z = b["position"]
         yaw = float(b.get("yaw", 0.0))
@@ -74,16 +157,21 @@ def build_mjcf(blocks: Sequence[dict]) -> str:
         body_xml += (f'<body name="{b["name"]}" pos="{x} {y} {z}" quat="{math.cos(yaw / 2)} 0 0 {math.sin(yaw / 2)}">'
                      f'<freejoint/><geom type="box" size="{SIZE / 2} {SIZE / 2} {SIZE / 2}" mass="0.1" rgba="{r} {g} {bl} 1" '
                      f'friction="1.0 0.01 0.001" condim="4"/>'
-                     f'<geom type="box" pos="0 0 {SIZE / 2}" size="0.02 0.02 0.0005" rgba="0.05 0.05 0.05 1" contype="0" conaffinity="0" mass="0.0001"/></body>')
+                     # the tag: a 0.2 mm sheet over the top face (tag image right = +x, top = +y)
+                     f'<geom name="tag_{b["name"]}" type="box" pos="0 0 {SIZE / 2}" size="{SIZE / 2 - 1e-5} {SIZE / 2 - 1e-5} 0.0001" '
+                     f'material="tag_{int(b.get("tag_id", 0))}" contype="0" conaffinity="0" mass="0.0001"/></body>')
         welds += f'<weld name="grasp_{b["name"]}" body1="hand" body2="{b["name"]}" active="false" solref="0.004 1"/>'
     actuators = "".join(f'<position name="a{k + 1}" joint="j{k + 1}" kp="3000" kv="150" ctrlrange="-6.2832 6.2832"/>' for k in range(6))
     actuators += "".join(f'<position name="a_{s}" joint="f{s}" kp="400" kv="8" forcerange="-25 25" ctrlrange="0 {FINGER_OPEN}"/>' for s in "lr")
     return f"""<mujoco model="climb-ur5e-cell">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{TIMESTEP}" integrator="implicitfast" cone="elliptic" impratio="5"/>
-  <visual><global offwidth="640" offheight="480"/></visual>
+  <visual><global offwidth="{max(640, int(cam["width"]))}" offheight="{max(480, int(cam["height"]))}"/>
+    <headlight ambient="0.35 0.35 0.35" diffuse="0.35 0.35 0.35" specular="0 0 0"/></visual>
+  <asset>{assets}</asset>
   <worldbody>
-    <light pos="0.4 0 1.5" dir="0 0 -1"/>
+    <light pos="0.4 0 1.5" dir="0 0 -1" diffuse="0.45 0.45 0.45" specular="0.1 0.1 0.1" castshadow="false"/>
+    <camera name="{cam["name"]}" pos="{' '.join(f'{v:.6f}' for v in cam["pos"])}" xyaxes="{' '.join(f'{v:.6f}' for v in cam["xyaxes"])}" fovy="{float(cam["fovy"])}"/>
     <geom name="table" type="box" pos="0.45 0 -0.025" size="0.6 0.7 0.025" rgba="0.78 0.74 0.68 1" friction="0.6 0.01 0.001"/>
     <body name="base"><geom type="cylinder" size="0.075 0.04" pos="0 0 0.04" rgba="0.3 0.3 0.35 1" contype="0" conaffinity="0"/>
       {arm}<body name="flange" pos="0 0 0" gravcomp="1">{hand}</body>{close}
@@ -114,15 +202,19 @@ class URSim:
         self.held: str | None = None
         self.sim_time = 0.0
         self.log: list = []
+        self.camera = dict(CAMERA)
+        self._renderer = None
 
     # ------------------------------------------------------------------ scene
 
     def build(self, blocks: Sequence[dict], colours: dict[str, str] | None = None, park: Sequence[float] = (0.30, 0.0, 0.30)) -> None:
-        import mujoco
+        mujoco = import_mujoco()
 
         self.mj = mujoco
-        spec = [dict(b, colour=(colours or {}).get(b["name"], "red")) for b in blocks]
-        self.model = mujoco.MjModel.from_xml_string(build_mjcf(spec))
+        self.close_renderer()
+        spec = [dict(b, colour=(colours or {}).get(b["name"], "red"), tag_id=int(b.get("index", i))) for i, b in enumerate(blocks)]
+        assets = {f"tag_{t}.png": tag_png(t) for t in {b["tag_id"] for b in spec}}
+        self.model = mujoco.MjModel.from_xml_string(build_mjcf(spec, self.camera), assets)
         self.data = mujoco.MjData(self.model)
         self.kin = mujoco.MjData(self.model)
         self.blocks = [b["name"] for b in blocks]
@@ -175,6 +267,7 @@ class URSim:
         g = self.gripper_state()
         out["gripper"] = {"open": self.held is None and g.open, "holding": self.held, "tcp": [round(float(v), 5) for v in tcp]}
         out["joints"] = [round(float(v), 5) for v in self.data.qpos[self._arm_q + self._fq]]
+        out["camera"] = {"tag_size_m": TAG_SIZE_M, "tag_family": "tag36h11"}
         return out
 
     # ------------------------------------------------------------------ IK
@@ -317,14 +410,52 @@ class URSim:
 
     # ------------------------------------------------------------------ rendering
 
+    def _gl_failure(self, exc: Exception):
+        from climb_core.errors import ClimbError
+
+        return ClimbError(f"mujoco: cannot render the camera image (MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r}): "
+                          f"{type(exc).__name__}: {exc}",
+                          hint="set MUJOCO_GL=egl (headless GPU/EGL; needs libEGL) in the environment before anything "
+                               "imports mujoco, or turn the environment's render setting off")
+
+    def camera_image(self):
+        """The scene camera's frame as a :class:`~climb_core.types.CameraImage`: an HxWx3
+        uint8 RGB array (row 0 at the top), OpenCV ``K`` and the camera-to-world
+        transform of the OpenCV camera frame."""
+        from climb_core.types import CameraImage
+
+        cam = self.camera
+        cid = self.mj.mj_name2id(self.model, self.mj.mjtObj.mjOBJ_CAMERA, cam["name"])
+        if self._renderer is None:
+            try:
+                self._renderer = self.mj.Renderer(self.model, int(cam["height"]), int(cam["width"]))
+            except Exception as exc:  # no GL context: say what to set
+                raise self._gl_failure(exc) from None
+        self._renderer.update_scene(self.data, cid)
+        pixels = self._renderer.render().copy()
+        k, t = camera_model(cam, self.data.cam_xpos[cid], self.data.cam_xmat[cid])
+        return CameraImage(cam["name"], pixels, k, t)
+
+    def close_renderer(self) -> None:
+        if self._renderer is not None:
+            try:
+                self._renderer.close()
+            except Exception:  # pragma: no cover - the context is gone with the process anyway
+                pass
+            self._renderer = None
+
     def render(self, width: int = 320, height: int = 240, camera: dict | None = None):
-        """An RGB frame (needs MUJOCO_GL=egl or osmesa)."""
+        """An RGB frame of an oblique free camera (people's view)."""
         import mujoco
 
         cam = mujoco.MjvCamera()
         c = camera or {"lookat": (0.45, 0.0, 0.05), "distance": 1.3, "azimuth": 200.0, "elevation": -35.0}
         cam.lookat[:] = c["lookat"]
         cam.distance, cam.azimuth, cam.elevation = c["distance"], c["azimuth"], c["elevation"]
-        with mujoco.Renderer(self.model, height, width) as r:
+        try:
+            r = mujoco.Renderer(self.model, height, width)
+        except Exception as exc:
+            raise self._gl_failure(exc) from None
+        with r:
             r.update_scene(self.data, cam)
             return r.render()

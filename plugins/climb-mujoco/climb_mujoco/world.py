@@ -5,6 +5,11 @@ over :class:`climb_mujoco.sim.URSim` (the twin's ArmInterface). Tasks, layouts a
 goal checker come from :mod:`climb_pybullet.curriculum` (shared, not copied). Only the
 standard library, attrs and climb_core are imported at the top; MuJoCo and numpy when a
 world is first reset.
+
+Each cube carries AprilTag 36h11 tag ``index`` on its top face (tag size in
+``state["camera"]["tag_size_m"]``, each block's ``tag_id`` in the state), as in the
+PyBullet world; with ``render: true`` every observation carries the top-down scene
+camera's 640x480 image, for the ``apriltag`` perception.
 """
 
 from __future__ import annotations
@@ -28,6 +33,9 @@ class MujocoWorld:
     :param max_speed: the cap every command is checked against, as on the real arm.
     :param workspace: ``{min: [x, y, z], max: [x, y, z]}``, the box every TCP target must be in.
     :param verify: after placing a block, read the state and fail when it did not stay.
+    :param render: put the top-down 640x480 scene camera's image (a ``CameraImage`` named
+        ``top``, OpenCV intrinsics and extrinsics) in every observation, for AprilTag
+        perception; needs an OpenGL context (``MUJOCO_GL=egl``, set when unset on Linux).
     """
 
     suite: Any = None
@@ -37,6 +45,7 @@ class MujocoWorld:
     max_speed: float = 0.5
     workspace: dict | None = None
     verify: bool = True
+    render: bool = False
 
     _sim: Any = attrs.field(default=None, init=False)
     _task: Task | None = attrs.field(default=None, init=False)
@@ -63,6 +72,7 @@ class MujocoWorld:
             limits = SafetyLimits.from_settings(ws, self.max_speed, 3.0)
         except ValueError as exc:
             raise ClimbError(f"mujoco: {exc}") from None
+        self.close()
         self._sim = URSim(limits, speed=self.speed)
         self._sim.build(blocks, {b["name"]: start[b["name"]]["colour"] for b in blocks})
         self._task = task
@@ -96,7 +106,8 @@ class MujocoWorld:
             return Observation()
         state = self._sim.state()
         state["sim_time_s"] = round(self._sim.sim_time, 4)
-        return Observation(state=state)
+        images = (self._sim.camera_image(),) if self.render else ()
+        return Observation(state=state, images=images)
 
     def goal_reached(self) -> bool:
         from climb_pybullet import curriculum as C
@@ -109,4 +120,6 @@ class MujocoWorld:
         return self._sim
 
     def close(self) -> None:
+        if self._sim is not None:
+            self._sim.close_renderer()
         self._sim = None
