@@ -66,3 +66,12 @@ def execute_plan(system, run, task, plan: Plan, rollout: int, check: StepCheck |
         observation = env.observe()
         state = perception.perceive(observation)
     return RolloutExecution(tuple(steps), discrepancy, observation, state, execution_s, perception_s)
+
+
+def ending(done: RolloutExecution, goal_reached: bool) -> str:
+    """Why a rollout's execution ended, in words, for a task's result."""
+    if goal_reached:
+        return "goal reached"
+    if done.discrepancy is not None:
+        return f"step {done.discrepancy.step + 1} failed: {done.discrepancy.message}"
+    return "the plan ran to the end but the goal does not hold"

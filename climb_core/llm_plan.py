@@ -4,7 +4,7 @@ planner; the plan is executed in the environment and scored like any other."""
 from __future__ import annotations
 
 from climb_core.errors import BudgetExceeded, LLMConfigurationError, LLMConnectionError, LLMError
-from climb_core.execution import execute_plan
+from climb_core.execution import ending, execute_plan
 from climb_core.llm import LLMSession, ModuleFailed
 from climb_core.modules import ModuleContext, write_plan
 from climb_core.types import RunContext, Task, TaskResult
@@ -27,12 +27,7 @@ def run_llm_plan(system, run: RunContext, task: Task) -> TaskResult:
                           usage=session.usage, scripted=session.scripted, cached_calls=session.cached_calls, timings={"llm": session.time_s})
     done = execute_plan(system, run, task, plan, rollout=1)
     success = system.environment.goal_reached()
-    if success:
-        reason = "goal reached"
-    elif done.discrepancy is not None:
-        reason = f"step {done.discrepancy.step + 1} failed: {done.discrepancy.message}"
-    else:
-        reason = "the plan ran to the end but the goal does not hold"
+    reason = ending(done, success)
     return TaskResult(task.id, success, "llm-plan", rollouts=1, steps=done.steps, plan=plan, reason=reason,
                       llm_calls=session.calls, usage=session.usage, scripted=session.scripted, cached_calls=session.cached_calls,
                       timings={"llm": session.time_s, "execution": done.execution_s, "perception": done.perception_s})

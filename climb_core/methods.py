@@ -12,7 +12,7 @@ import time
 from typing import Callable
 
 from climb_core.errors import ClimbError
-from climb_core.execution import execute_plan
+from climb_core.execution import ending, execute_plan
 from climb_core.planning import check_requirements
 from climb_core.types import RunContext, Task, TaskResult
 
@@ -41,12 +41,7 @@ def run_known_domain(system, run: RunContext, task: Task) -> TaskResult:
     timings["execution"] += done.execution_s
     timings["perception"] = done.perception_s
     success = system.environment.goal_reached()
-    if success:
-        reason = "goal reached"
-    elif done.discrepancy is not None:
-        reason = f"step {done.discrepancy.step + 1} failed: {done.discrepancy.message}"
-    else:
-        reason = "the plan ran to the end but the goal does not hold"
+    reason = ending(done, success)
     return TaskResult(task.id, success, run.method, rollouts=1, steps=done.steps, plan=result.plan, reason=reason, timings=timings)
 
 
