@@ -33,7 +33,10 @@ def main() -> int:
     table: dict[str, dict[int, bool]] = {}
     start = time.perf_counter()
     for seed in seeds:
-        system = compose(SPECS[args.world], overrides={"suite.seed": str(seed), "environment.frames": "false"})
+        sets = {"suite.seed": str(seed)}
+        if args.world == "pybullet":
+            sets["environment.frames"] = "false"  # no pictures: this measures success
+        system = compose(SPECS[args.world], overrides=sets)
         tasks = [t.id for t in system.tasks()][: 3 if args.quick else None]
         with tempfile.TemporaryDirectory() as tmp:
             result = system.run(task_ids=tasks, run_dir=tmp, log=False)
