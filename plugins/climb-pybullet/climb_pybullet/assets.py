@@ -52,7 +52,9 @@ def texture_image(tag_id: int, rgb: tuple[int, int, int], cell_px: int = CELL_PX
     """The block texture: the bordered tag (left square) beside the plain colour (right)."""
     import numpy as np
 
-    tag = tag_image(tag_id, cell_px)
+    # Turned so that the printed tag's right runs along the block's +x and its top along
+    # +y: the convention AprilTag perception assumes (no tag_yaw_deg needed).
+    tag = np.rot90(tag_image(tag_id, cell_px), k=1)
     n = tag.shape[0]
     out = np.empty((n, 2 * n, 3), dtype=np.uint8)
     out[:, :n] = tag[:, :, None]
@@ -118,7 +120,8 @@ def block_texture(index: int) -> str:
     from PIL import Image
 
     name, rgb = COLOURS[index % len(COLOURS)]
-    path = asset_dir() / f"block_{index:02d}_{name}_c{CELL_PX}.png"
+    # The name carries the texture's layout version, so a cache from an older layout is not reused.
+    path = asset_dir() / f"block_{index:02d}_{name}_c{CELL_PX}_v2.png"
     if not path.exists():
         tmp = path.with_name(path.stem + f".{os.getpid()}.tmp.png")
         Image.fromarray(texture_image(index, rgb)).save(tmp)

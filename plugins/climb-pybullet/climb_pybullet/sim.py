@@ -18,7 +18,10 @@ Frames: the world frame has its origin at the robot's base on the table top (z =
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import sys
 from typing import Any, Sequence
 
 from climb_pybullet.assets import BLOCK_SIZE, COLOURS, TAG_SIZE_M, block_texture, cube_mesh
@@ -47,15 +50,47 @@ FRAME_CAMERA = {"eye": (1.25, -0.55, 0.65), "target": (0.45, 0.0, 0.08), "up": (
                 "fov": 45.0, "width": 320, "height": 240, "near": 0.05, "far": 3.0}
 
 
+@contextlib.contextmanager
+def quiet_c_output():
+    """Send what C code writes to the process's stdout and stderr (file descriptors 1
+    and 2) to /dev/null for the duration: pybullet prints "pybullet build time: ..."
+    when imported and "argv[0]=" when it connects, straight from C, past sys.stdout."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (AttributeError, ValueError, OSError):
+            pass
+    saved = []
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+    except OSError:  # pragma: no cover - no /dev/null: print as usual
+        yield
+        return
+    try:
+        for fd in (1, 2):
+            try:
+                saved.append((fd, os.dup(fd)))
+                os.dup2(devnull, fd)
+            except OSError:  # that descriptor is closed: nothing to silence
+                pass
+        yield
+    finally:
+        for fd, copy in saved:
+            os.dup2(copy, fd)
+            os.close(copy)
+        os.close(devnull)
+
+
 class PandaSim:
     """One simulated scene. Build it with :meth:`build`; drive it with the motion methods."""
 
     def __init__(self) -> None:
-        import pybullet
-        from pybullet_utils import bullet_client
+        with quiet_c_output():  # pybullet prints its build time and argv[0] from C
+            import pybullet
+            from pybullet_utils import bullet_client
 
-        self.pb = pybullet
-        self.p = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+            self.pb = pybullet
+            self.p = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         self.blocks: dict[str, int] = {}
         self.colours: dict[str, str] = {}
         self.tag_ids: dict[str, int] = {}
@@ -112,7 +147,7 @@ class PandaSim:
             pos = list(spec["position"])
             orn = p.getQuaternionFromEuler([0, 0, float(spec.get("yaw", 0.0))])
             body = p.createMultiBody(BLOCK_MASS, col, vis, basePosition=pos, baseOrientation=orn)
-            p.changeDynamics(body, -1, lateralFriction=0.7, spinningFriction=0.001, rollingFriction=0.0001)
+            p.changeDynamics(body, -1, lateralFriction=0.7, spinningFriction=0.001, rollingFriction=0.0001, frictionAnchor=1)
             p.changeVisualShape(body, -1, textureUniqueId=p.loadTexture(block_texture(index)))
             name = spec["name"]
             self.blocks[name] = body
@@ -211,6 +246,24 @@ class PandaSim:
             got, _ = self.tcp()
             ok = all(lo - 1e-6 <= v <= hi + 1e-6 for v, lo, hi in zip(q, LOWER, UPPER))
             return ok and math.dist(got, pos) < tol
+        finally:
+            self.p.restoreState(saved)
+            self.p.removeState(saved)
+
+    def arm_clear(self, pos: Sequence[float], yaw: float = 0.0, ignore: Sequence[str] = (), margin: float = 0.01) -> bool:
+        """Whether the arm, with the gripper at ``pos`` pointing down (turned ``yaw``),
+        keeps ``margin`` from every block but ``ignore`` and the held one: the links
+        above the hand (the forearm reaches low when the gripper does) as well as the
+        hand. Checked on a copy of the state, like :meth:`reachable`."""
+        saved = self.p.saveState()
+        try:
+            for _ in range(3):
+                for j, v in zip(ARM_JOINTS, self.ik(pos, yaw)):
+                    self.p.resetJointState(self.robot, j, v)
+            self.p.performCollisionDetection()
+            skip = set(ignore) | ({self.held} if self.held else set())
+            return not any(self.p.getClosestPoints(self.robot, body, margin)
+                           for name, body in self.blocks.items() if name not in skip)
         finally:
             self.p.restoreState(saved)
             self.p.removeState(saved)
@@ -340,11 +393,17 @@ def camera_model(cam: dict | None = None) -> tuple[tuple[tuple[float, ...], ...]
     y down, z forward) of the camera ``cam``, exactly those PyBullet renders with.
 
     Derived from ``computeViewMatrix`` / ``computeProjectionMatrixFOV``: the focal length
-    from the vertical field of view, the principal point at the image centre in the
-    convention where pixel (u, v) has its centre at integer coordinates.
+    from the vertical field of view, ``f = (H / 2) / tan(fov / 2)``, and the principal
+    point where TinyRenderer puts the optical axis, ``(W / 2, H / 2 - 1)`` in OpenCV's
+    pixel coordinates (pixel centres at integers): TinyRenderer samples pixel ``i`` at
+    NDC ``2 i / W - 1`` and PyBullet flips the rows, so the symmetric camera's
+    ``((W - 1) / 2, (H - 1) / 2)`` is half a pixel off in each axis (about 1 mm on the
+    table from 0.9 m). The same model as ``climb_apriltag.testing.camera_from_view``.
     """
     import numpy as np
-    import pybullet
+
+    with quiet_c_output():
+        import pybullet
 
     cam = cam or CAMERA
     w, h = cam["width"], cam["height"]
@@ -352,7 +411,7 @@ def camera_model(cam: dict | None = None) -> tuple[tuple[tuple[float, ...], ...]
     proj = pybullet.computeProjectionMatrixFOV(cam["fov"], w / h, cam["near"], cam["far"])
     aspect_scale = proj[0] / proj[5]  # 1/aspect: x scale relative to y
     fx = fy * aspect_scale * (w / h)
-    k = ((fx, 0.0, w / 2.0 - 0.5), (0.0, fy, h / 2.0 - 0.5), (0.0, 0.0, 1.0))
+    k = ((fx, 0.0, w / 2.0), (0.0, fy, h / 2.0 - 1.0), (0.0, 0.0, 1.0))
     view = np.asarray(pybullet.computeViewMatrix(cam["eye"], cam["target"], cam["up"]), dtype=float).reshape(4, 4).T
     gl_to_world = np.linalg.inv(view)  # camera (OpenGL axes: x right, y up, z backward) to world
     cv_to_world = gl_to_world @ np.diag([1.0, -1.0, -1.0, 1.0])

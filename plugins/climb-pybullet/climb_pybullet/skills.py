@@ -198,16 +198,22 @@ def _place(sim, action: str, ob: str, target: tuple[float, float, float], block_
 
 
 def _free_spot(sim, near) -> tuple[float, float]:
+    """The free spot on the table nearest ``near``: at least 9 cm from every other block,
+    and where the arm, grasping a block there, keeps clear of every other block (the
+    forearm comes down low beside a tall tower standing 15 cm away)."""
     others = [sim.pose(n)[0] for n in sim.blocks if n != sim.held]
-    best = None
+    spots = []
     for i in range(7):
         for j in range(11):
             x, y = 0.35 + 0.05 * i, -0.25 + 0.05 * j
             if all(math.hypot(x - o[0], y - o[1]) > 0.09 for o in others):
-                d = math.hypot(x - near[0], y - near[1])
-                if best is None or d < best[0] - 1e-9:
-                    best = (d, x, y)
-    return (best[1], best[2]) if best else (near[0], near[1])
+                spots.append((math.hypot(x - near[0], y - near[1]), x, y))
+    spots.sort()
+    grasp_z = SIZE / 2 - GRASP_BELOW_CENTRE
+    for _d, x, y in spots:
+        if sim.arm_clear((x, y, grasp_z)) and sim.arm_clear((x, y, grasp_z + 0.05)):
+            return x, y
+    return (spots[0][1], spots[0][2]) if spots else (near[0], near[1])
 
 
 def pickup(sim, ob: str) -> ExecutionOutcome:

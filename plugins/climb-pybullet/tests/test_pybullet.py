@@ -344,3 +344,58 @@ def test_known_domain_compose_solves_easy_tasks(tmp_path):
         system.close()
     assert [r.success for r in result.results] == [True, True, True], [r.reason for r in result.results]
     assert (tmp_path / "run" / "frames" / "pyramid-3" / "episode.gif").exists()
+
+
+# --------------------------------------------------------------------------- regressions (seed 2) and perception
+
+
+def test_a_loaded_pyramid_does_not_creep(world):
+    # Stacked blocks resting on ledges crept sideways (about 0.5 mm/s under a second
+    # level) until an on-two relation broke mid-plan; friction anchors hold them.
+    s = ideal_state(C._P6[1])
+    world.reset(Task("pyr", "a built pyramid", "blocksworld-pp",
+                     initial_state={"blocks": [{"name": n, "index": i, "position": s[n]["position"]}
+                                               for i, n in enumerate(C.blocks_of(s))]}))
+    before = state(world)
+    world.sim.step(5 * 240)
+    after = state(world)
+    for name in C.blocks_of(before):
+        assert math.dist(before[name]["position"], after[name]["position"]) < 0.0005, name
+    assert C.goal_holds(after, {"relations": C._P6[1]})
+
+
+def test_putdown_keeps_the_arm_clear_of_a_tall_tower(world):
+    # Seed 2, basic-stack-5: putdown chose a spot 15 cm from a four-block tower, and the
+    # forearm knocked the tower over when the hand came down there to pick the block up.
+    world.reset(scene(("b1", 0.58, 0.0), ("b2", 0.58, 0.0, Z + C.SIZE), ("b3", 0.58, 0.0, Z + 2 * C.SIZE),
+                      ("b4", 0.58, 0.0, Z + 3 * C.SIZE), ("b6", 0.6678, -0.2417), ("b5", 0.6678, -0.2417, Z + C.SIZE),
+                      goal=[("on", "b2", "b1"), ("on", "b3", "b2"), ("on", "b4", "b3")]))
+    assert not world.sim.arm_clear((0.65, -0.15, Z - 0.008))  # the old spot: the forearm meets the tower
+    outcomes = run(world, "unstack b5 b6", "putdown b5")
+    assert all(o.ok for o in outcomes), [o.message for o in outcomes]
+    x, y, _z = state(world)["b5"]["position"]
+    assert world.sim.arm_clear((x, y, Z - 0.008), ignore=("b5",))
+    assert run(world, "pickup b5")[0].ok and world.goal_reached()
+
+
+def test_apriltag_perception_agrees_with_the_simulator():
+    pytest.importorskip("cv2")
+    from climb_apriltag.perception import AprilTagPerception
+
+    w = PyBulletWorld(render=True)
+    try:
+        task = next(t for t in BlocksworldPPSuite(seed=0).tasks() if t.id == "pyramid-10")
+        obs = w.reset(task)
+        seen = AprilTagPerception().perceive(obs)
+        names = C.blocks_of(obs.state)
+        assert set(names) <= set(seen)
+        errors = [math.dist(seen[n]["position"], obs.state[n]["position"]) for n in names]
+        assert float(np.median(errors)) <= 0.005, errors
+        assert sum(e < 0.002 for e in errors) >= len(errors) - 1, errors
+        # Yaw too: the world prints each tag with its top along the block's +y, as perception assumes.
+        for n in names:
+            truth = w.sim.p.getEulerFromQuaternion(obs.state[n]["orientation"])[2]
+            got = w.sim.p.getEulerFromQuaternion(seen[n]["orientation"])[2]
+            assert abs((got - truth + math.pi) % (2 * math.pi) - math.pi) < math.radians(3), n
+    finally:
+        w.close()
