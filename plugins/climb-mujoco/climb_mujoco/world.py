@@ -59,13 +59,7 @@ class MujocoWorld:
 
         from climb_mujoco.sim import URSim
 
-        init = task.initial_state
-        if "blocks" in init:
-            blocks = [dict(b) for b in init["blocks"]]
-        elif "count" in init:
-            blocks = C.layout(int(init["count"]), task.goal.get("relations", ()), int(init.get("seed", task.seed)))
-        else:
-            raise ClimbError(f"task {task.id}: the mujoco world needs initial_state 'blocks' or 'count'")
+        blocks = C.scene_blocks(task, "mujoco")
         start = C.layout_state(blocks)
         ws = self.workspace or {"min": [0.1, -0.6, 0.005], "max": [0.85, 0.6, 0.7]}
         try:

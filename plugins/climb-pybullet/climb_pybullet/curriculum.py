@@ -281,6 +281,21 @@ def layout(count: int, relations: Sequence[Sequence[str]], seed: int) -> list[di
              "yaw": round(rng.uniform(-0.3, 0.3), 4)} for i, (x, y) in enumerate(placed)]
 
 
+def scene_blocks(task, world: str, hint: str = "") -> list[dict[str, Any]]:
+    """The blocks of a task's starting scene: listed in ``initial_state["blocks"]``, or
+    laid out from ``initial_state["count"]`` and the seed. Every world of the curriculum
+    reads its scene here, so the same task starts the same in each."""
+    from climb_core.errors import ClimbError
+
+    init = task.initial_state
+    if "blocks" in init:
+        return [dict(b) for b in init["blocks"]]
+    if "count" in init:
+        return layout(int(init["count"]), task.goal.get("relations", ()), int(init.get("seed", task.seed)))
+    raise ClimbError(f"task {task.id}: the {world} world needs initial_state 'blocks' or 'count'",
+                     hint=hint or 'e.g. {"blocks": [{"name": "b1", "index": 0, "position": [0.5, 0, 0.025]}]}')
+
+
 def layout_state(blocks: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """The continuous state a scene starts in, as a world would report it (hand empty)."""
     state: dict[str, Any] = {}

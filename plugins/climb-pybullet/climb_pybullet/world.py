@@ -96,14 +96,7 @@ class PyBulletWorld:
         from climb_pybullet.sim import PandaSim
 
         self._finish_episode()
-        init = task.initial_state
-        if "blocks" in init:
-            blocks = [dict(b) for b in init["blocks"]]
-        elif "count" in init:
-            blocks = C.layout(int(init["count"]), task.goal.get("relations", ()), int(init.get("seed", task.seed)))
-        else:
-            raise ClimbError(f"task {task.id}: the pybullet world needs initial_state 'blocks' or 'count'",
-                             hint='e.g. {"blocks": [{"name": "b1", "index": 0, "position": [0.5, 0, 0.025]}]}')
+        blocks = C.scene_blocks(task, "pybullet")
         if self._sim is None:
             self._sim = PandaSim()
         self._sim.build(blocks)

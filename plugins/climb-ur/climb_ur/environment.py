@@ -46,14 +46,8 @@ GRIPPERS = ("robotiq", "none")
 def _blocks_from_task(task: Task) -> dict[str, Any]:
     from climb_pybullet import curriculum as C
 
-    init = task.initial_state
-    if "blocks" in init:
-        blocks = [dict(b) for b in init["blocks"]]
-    elif "count" in init:
-        blocks = C.layout(int(init["count"]), task.goal.get("relations", ()), int(init.get("seed", task.seed)))
-    else:
-        raise ClimbError(f"task {task.id}: the ur world needs the task's initial_state 'blocks' or 'count' "
-                         "to know the scene without a camera", hint="set camera and calibration, or use a blocksworld-pp task")
+    blocks = C.scene_blocks(task, "ur", hint="without a camera the scene comes from the task: set camera and "
+                            "calibration, or use a blocksworld-pp task")
     state = C.layout_state(blocks)
     state.pop("gripper", None)
     return state
