@@ -18,7 +18,7 @@ from climb_core.cli import cli as climb_cli
 from climb_core.contracts import KINDS, check_contract
 from climb_core.system import compose
 from climb_core.types import (
-    Discrepancy, ExecutionOutcome, GroundAction, LLMRequest, LLMResponse, Observation, Plan, PlannerResult,
+    Discrepancy, ExecutionOutcome, GroundAction, LLMRequest, LLMResponse, Observation, PlannerResult,
     PlanStatus, RunContext, Skill, Task, TaskObject, TaskResult, ValidationResult,
 )
 
