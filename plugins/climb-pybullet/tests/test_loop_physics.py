@@ -68,10 +68,24 @@ class BridgeSuite:
         return [BRIDGE]
 
 
+@attrs.define
+class LiftSuite:
+    """The scene of the grounding test: b3 laid across b1 and b2, b4 apart."""
+
+    name = "lift"
+    domain_description = reference.DESCRIPTION
+    ground_truth_domain = reference.DOMAIN
+    skill_library = "panda"
+
+    def tasks(self):
+        return [LIFT]
+
+
 class BridgePlugin:
     @climb_core.hookimpl
     def register_task_suites(self, register):
         register(BridgeSuite, name="bridge")
+        register(LiftSuite, name="lift")
 
 
 def fence(lang: str, body: str) -> str:
@@ -200,15 +214,15 @@ REPLIES = [
 # --------------------------------------------------------------------------- running it
 
 
-def spec(tmp_path, environment=None, perception="ground-truth"):
+def spec(tmp_path, environment=None, perception="ground-truth", replies=None, suite="bridge"):
     return {
         "name": "bridge-loop",
-        "suite": "bridge",
+        "suite": suite,
         "environment": environment or {"backend": "pybullet"},
         "skills": "panda",
         "perception": perception,
         "planner": {"backend": "fast-downward", "timeout_s": 30},
-        "llm": {"backend": "replay", "mode": "scripted", "replies": list(REPLIES)},
+        "llm": {"backend": "replay", "mode": "scripted", "replies": list(REPLIES if replies is None else replies)},
         "method": "climb",
         "climb": {"store": str(tmp_path / "store"), "max_rollouts": 3},
     }
@@ -289,3 +303,164 @@ def test_the_same_story_from_apriltag_camera_images(tmp_path):
     after = prompt_state(prompts(log, "predicate_update")[0])
     assert all(after[n]["seen"] and after[n]["reprojection_px"] < 1.0 for n in ("b1", "b2", "b3"))
     assert "colour" not in after["b3"]  # not the simulator's entry
+
+
+# --------------------------------------------------------------------------- a side effect only grounding sees
+
+#: b3 lies across b1 and b2 (7 cm apart, one behind the other); b4 stands apart.
+LIFT = Task(
+    "lift-a-support",
+    "Four blocks: b1 (red) and b2 (green) stand on the table side by side, b2 behind b1, with b3 (blue) laid "
+    "across them like a bridge; b4 (yellow) stands on its own. The hand is empty. Put b1 on top of b4.",
+    "lift",
+    initial_state={"blocks": [{"name": "b1", "index": 0, "position": [0.5, 0.0, Z]},
+                              {"name": "b2", "index": 1, "position": [0.57, 0.0, Z]},
+                              {"name": "b3", "index": 2, "position": [0.535, 0.0, 3 * Z]},
+                              {"name": "b4", "index": 3, "position": [0.45, -0.15, Z]}]},
+    goal={"relations": [["on", "b1", "b4"]]},
+)
+
+LIFT_DOMAIN = """
+(define (domain lift)
+  (:requirements :strips :typing)
+  (:types block)
+  (:predicates (ontable ?x - block) (holding ?x - block) (handempty) (on ?x - block ?y - block)
+               (on-two ?x - block ?a - block ?b - block))
+  (:action pickup
+    :parameters (?ob - block)
+    :precondition (and (ontable ?ob) (handempty))
+    :effect (and (holding ?ob) (not (ontable ?ob)) (not (handempty))))
+  (:action putdown
+    :parameters (?ob - block)
+    :precondition (holding ?ob)
+    :effect (and (ontable ?ob) (handempty) (not (holding ?ob))))
+  (:action stack
+    :parameters (?ob - block ?underob - block)
+    :precondition (holding ?ob)
+    :effect (and (on ?ob ?underob) (handempty) (not (holding ?ob)))))
+"""
+
+LIFT_REPAIRED = """
+(define (domain lift)
+  (:requirements :strips :typing)
+  (:types block)
+  (:predicates (ontable ?x - block) (holding ?x - block) (handempty) (on ?x - block ?y - block)
+               (on-two ?x - block ?a - block ?b - block) (clear ?x - block))
+  (:action pickup
+    :parameters (?ob - block)
+    :precondition (and (ontable ?ob) (handempty) (clear ?ob))
+    :effect (and (holding ?ob) (not (ontable ?ob)) (not (handempty)) (not (clear ?ob))))
+  (:action putdown
+    :parameters (?ob - block)
+    :precondition (holding ?ob)
+    :effect (and (ontable ?ob) (handempty) (clear ?ob) (not (holding ?ob))))
+  (:action stack
+    :parameters (?ob - block ?underob - block)
+    :precondition (and (holding ?ob) (clear ?underob))
+    :effect (and (on ?ob ?underob) (handempty) (clear ?ob) (not (holding ?ob)) (not (clear ?underob)))))
+"""
+
+LIFT_PROBLEM = """
+(define (problem lift-a-support) (:domain lift)
+  (:objects b1 b2 b3 b4 - block)
+  (:init (ontable b1) (ontable b2) (ontable b4) (on-two b3 b1 b2) (on-two b3 b2 b1) (handempty))
+  (:goal (on b1 b4)))
+"""
+
+#: As the repair writes it for the world now: b1 in the hand, b3 fallen onto the table
+#: (the loop rebases :init on the perceived state whatever the reply says).
+LIFT_PROBLEM_NOW = """
+(define (problem lift-a-support) (:domain lift)
+  (:objects b1 b2 b3 b4 - block)
+  (:init (holding b1) (ontable b2) (ontable b3) (ontable b4) (clear b2) (clear b3) (clear b4))
+  (:goal (on b1 b4)))
+"""
+
+LIFT_PREDICATES = [p for p in PREDICATES if p["name"] != "on-two"] + [
+    {"name": "on", "parameters": ["?x - block", "?y - block"], "description": "x rests centred on top of y"},
+    PREDICATES[3],
+]
+CLEAR = {"name": "clear", "parameters": [{"name": "x", "type": "block"}],
+         "description": "no block rests on x, not even partly (a block laid across x and a neighbour counts), "
+                        "and x is not in the hand",
+         "change": "add"}
+LIFT_GROUNDING = dict(GROUNDING)
+LIFT_GROUNDING["on"] = '''def on(state, x, y):
+    if x == y or state["gripper"]["holding"] in (x, y):
+        return False
+    px, py = state[x]["position"], state[y]["position"]
+    return math.hypot(px[0] - py[0], px[1] - py[1]) < 0.015 and abs(px[2] - py[2] - 0.05) < 0.01
+'''
+LIFT_GROUNDING["clear"] = '''def clear(state, x):
+    if state["gripper"]["holding"] == x:
+        return False
+    px = state[x]["position"]
+    for o, v in state.items():
+        if o == x or not isinstance(v, dict) or "position" not in v or state["gripper"]["holding"] == o:
+            continue
+        po = v["position"]
+        if 0.04 < po[2] - px[2] < 0.06 and math.hypot(po[0] - px[0], po[1] - px[1]) < 0.05:
+            return False
+    return True
+'''
+
+
+def lift_grounding_reply(names):
+    return "Here are the functions.\n" + fence("python", "import math\n\n\n" + "\n\n".join(LIFT_GROUNDING[n] for n in names))
+
+
+LIFT_REPLIES = [
+    "A first model: pickup takes any block standing on the table.\n"
+    + fence("pddl", LIFT_DOMAIN) + "\n" + fence("pddl", LIFT_PROBLEM) + "\n" + fence("json", json.dumps(LIFT_PREDICATES)),
+    lift_grounding_reply(["ontable", "holding", "handempty", "on", "on-two"]),
+    "Lifting b1 took a support from under b3, which lay across b1 and b2: b3 fell onto the table. "
+    "A block may be picked up only when nothing rests on it.\n" + fence("json", json.dumps([CLEAR])),
+    lift_grounding_reply(["clear"]),
+    "pickup now needs the block clear; stacking covers the block below. b1 is in the hand, b3 on the table.\n"
+    + fence("pddl", LIFT_REPAIRED) + "\n" + fence("pddl", LIFT_PROBLEM_NOW),
+]
+
+
+def test_grounding_finds_what_the_skill_did_not_report(tmp_path):
+    """The skill says pickup went fine; the grounding functions see that the bridge fell.
+
+    The first model lets pickup take any block on the table. The Panda grasps b1, one
+    support of the bridge b3, and lifts it: the grasp holds, so the skill reports
+    success, but b3 loses a support and tips onto the table (physics decides where). Only
+    the grounding functions, run on the perceived state, see it: the predicted
+    ``(on-two b3 b1 b2)`` is gone and ``(ontable b3)`` holds. The predicate update invents
+    ``(clear ?x)``, the grounding writes it, the repair makes it a precondition of pickup,
+    and rollout 2, planned from the world as it is (b1 in the hand), stacks b1 on b4.
+    """
+    task, log = run_loop(tmp_path, replies=LIFT_REPLIES, suite="lift")
+    assert task.success, task.reason
+    assert task.rollouts == 2 and task.llm_calls == 5 and task.scripted
+    # The action succeeded as far as the skill could tell...
+    executed = [e for e in log if e["event"] == "action_executed"]
+    assert [(e["action"], e["outcome"]["ok"]) for e in executed] == [("(pickup b1)", True), ("(stack b1 b4)", True)]
+    assert executed[0]["outcome"]["message"] == ""
+    # ...and the discrepancy came from grounding the perceived state.
+    discrepancies = [e["discrepancy"] for e in log if e["event"] == "discrepancy_found"]
+    assert len(discrepancies) == 1
+    disc = discrepancies[0]
+    assert disc["action"] == {"name": "pickup", "args": ["b1"]} and disc["step"] == 0
+    assert sorted(disc["missing"]) == ["(on-two b3 b1 b2)", "(on-two b3 b2 b1)"]
+    assert disc["unexpected"] == ["(ontable b3)"]
+    # The update saw the state after the fall: b1 in the hand, b3 on the table near b2.
+    update = prompts(log, "predicate_update")[0]
+    assert "(pickup b1)" in update and "(on-two b3 b1 b2)" in update
+    after = prompt_state(update)
+    assert after["gripper"]["holding"] == "b1"
+    assert after["b3"]["position"][2] == pytest.approx(Z, abs=0.004)
+    assert 0.5 < after["b3"]["position"][0] < 0.57  # it fell between where b1 stood and b2
+    grounding = prompts(log, "predicate_grounding")
+    assert len(grounding) == 2 and "clear" in grounding[1] and '"position"' in grounding[1]
+    repair = prompts(log, "plan_repair")[0]
+    assert "clear" in repair and "(on-two b3 b1 b2)" in repair and '"position"' in repair
+    plans = [e["result"]["plan"]["actions"] for e in log if e["event"] == "plan_found"]
+    assert plans[0] == [{"name": "pickup", "args": ["b1"]}, {"name": "stack", "args": ["b1", "b4"]}]
+    assert plans[1] == [{"name": "stack", "args": ["b1", "b4"]}]
+    stored = ModelStore(tmp_path / "store").load()
+    assert "def clear(state, x):" in stored.predicate("clear").grounding
+    assert "(clear ?ob)" in stored.domain.split(":action pickup")[1].split(":effect")[0]
+    assert all(p.grounding for p in stored.predicates)
