@@ -389,16 +389,11 @@ def check_skill_library(skills: Any) -> None:
     kind = "skill library"
     _contract("skill_library", skills)
     listed = _call(kind, skills, "skills()", skills.skills, "skills() lists the robot's skills; it should not fail")
-    if isinstance(listed, (str, bytes)) or not isinstance(listed, Sequence):
-        raise _fail(kind, skills, f"skills() returned {_typename(listed)} {_short(listed)}, not a sequence of Skill",
-                    "return a tuple of climb_core.types.Skill")
-    if not listed:
-        raise _fail(kind, skills, "skills() returned no skills", "a library needs at least one skill for plans to use")
+    _nonempty_sequence_of(kind, skills, "skills()", listed, Skill, "return a tuple of climb_core.types.Skill",
+                          "a library needs at least one skill for plans to use",
+                          "describe each skill as climb_core.types.Skill(name, parameters, docstring)")
     seen: set[str] = set()
     for i, skill in enumerate(listed):
-        if not isinstance(skill, Skill):
-            raise _fail(kind, skills, f"skills()[{i}] is {_typename(skill)} {_short(skill)}, not a Skill",
-                        "describe each skill as climb_core.types.Skill(name, parameters, docstring)")
         where = f"skill {skill.name!r}"
         if not isinstance(skill.name, str) or not skill.name.isidentifier() or keyword.iskeyword(skill.name):
             raise _fail(kind, skills, f"{where} is not a Python identifier",
@@ -464,16 +459,10 @@ def check_task_suite(suite: Any) -> None:
             raise _fail(kind, suite, f"ground_truth_domain does not parse: {exc.message}",
                         exc.hint or "fix the domain PDDL") from None
     tasks = _call(kind, suite, "tasks()", suite.tasks, "tasks() should list the suite's tasks without failing")
-    if isinstance(tasks, (str, bytes)) or not isinstance(tasks, Sequence):
-        raise _fail(kind, suite, f"tasks() returned {_typename(tasks)} {_short(tasks)}, not a sequence of Task",
-                    "return a list (or tuple) of climb_core.types.Task")
-    if not tasks:
-        raise _fail(kind, suite, "tasks() returned no tasks", "a suite needs at least one task")
+    _nonempty_sequence_of(kind, suite, "tasks()", tasks, Task, "return a list (or tuple) of climb_core.types.Task",
+                          "a suite needs at least one task", "describe each task as climb_core.types.Task(id, text, ...)")
     ids: set[str] = set()
     for i, task in enumerate(tasks):
-        if not isinstance(task, Task):
-            raise _fail(kind, suite, f"tasks()[{i}] is {_typename(task)} {_short(task)}, not a Task",
-                        "describe each task as climb_core.types.Task(id, text, ...)")
         if not isinstance(task.id, str) or not task.id.strip():
             raise _fail(kind, suite, f"tasks()[{i}] has the id {task.id!r}", "give every task a non-empty string id")
         if task.id in ids:
@@ -495,3 +484,17 @@ def check_task_suite(suite: Any) -> None:
         except PDDLError as exc:
             raise _fail(kind, suite, f"task {task.id!r}: its problem_pddl does not parse with the ground-truth domain: "
                         f"{exc.message}", exc.hint or "fix the problem PDDL") from None
+
+
+def _nonempty_sequence_of(kind, component, call: str, value, item_type: type, fix_type: str, fix_empty: str,
+                          fix_item: str) -> None:
+    """Fail unless ``value`` (what ``call`` returned) is a non-empty sequence of ``item_type``."""
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
+        raise _fail(kind, component, f"{call} returned {_typename(value)} {_short(value)}, not a sequence of "
+                    f"{item_type.__name__}", fix_type)
+    if not value:
+        raise _fail(kind, component, f"{call} returned no {call.rstrip('()')}", fix_empty)
+    for i, item in enumerate(value):
+        if not isinstance(item, item_type):
+            raise _fail(kind, component, f"{call}[{i}] is {_typename(item)} {_short(item)}, not a {item_type.__name__}",
+                        fix_item)

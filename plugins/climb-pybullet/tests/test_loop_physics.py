@@ -56,36 +56,26 @@ BRIDGE = Task(
 
 
 @attrs.define
-class BridgeSuite:
-    """One hand-built BlocksWorld++ scene for the loop test."""
+class SceneSuite:
+    """One hand-built BlocksWorld++ scene for a loop test."""
 
-    name = "bridge"
+    name: str
+    task: Task
     domain_description = reference.DESCRIPTION
     ground_truth_domain = reference.DOMAIN
     skill_library = "panda"
 
     def tasks(self):
-        return [BRIDGE]
-
-
-@attrs.define
-class LiftSuite:
-    """The scene of the grounding test: b3 laid across b1 and b2, b4 apart."""
-
-    name = "lift"
-    domain_description = reference.DESCRIPTION
-    ground_truth_domain = reference.DOMAIN
-    skill_library = "panda"
-
-    def tasks(self):
-        return [LIFT]
+        return [self.task]
 
 
 class BridgePlugin:
     @climb_core.hookimpl
     def register_task_suites(self, register):
-        register(BridgeSuite, name="bridge")
-        register(LiftSuite, name="lift")
+        # The bridge scene (a placement the skill reports failed) and the lift scene (the
+        # grounding test below: a side effect only the grounding functions see).
+        register(lambda: SceneSuite("bridge", BRIDGE), name="bridge")
+        register(lambda: SceneSuite("lift", LIFT), name="lift")
 
 
 def fence(lang: str, body: str) -> str:
