@@ -27,7 +27,7 @@ def main() -> int:
     parser.add_argument("--world", choices=sorted(SPECS), default="pybullet")
     parser.add_argument("--quick", action="store_true", help="one seed, three tasks")
     args = parser.parse_args()
-    from climb_core.system import compose
+    from climb_core.system.compose import compose
 
     seeds = [0] if args.quick else list(range(args.seeds))
     table: dict[str, dict[int, bool]] = {}

@@ -62,9 +62,9 @@ SPEC = {
 
 
 def sweep(spec: str, out: Path, jobs: int, tasks: int) -> tuple[float, list]:
-    import climb_core.evaluation as evaluation
-    import climb_core.pddl as pddl
-    from climb_core.evaluation import read_rows, run_eval
+    import climb_core.evaluation.sweep as evaluation
+    import climb_core.pddl.parsing as pddl
+    from climb_core.evaluation.sweep import read_rows, run_eval
 
     # Each sweep starts cold: no composed system or parsed PDDL left by the one before
     # (forked workers would inherit them and the comparison would flatter --jobs 2).
@@ -89,8 +89,8 @@ def main() -> int:
     spec = tmp / "spec.json"
     spec.write_text(json.dumps(SPEC))  # JSON is YAML
     print(f"eval_scaling: {n} blocksworld tasks, climb-few-shot, oracle replies (scripted), 2 CPUs")
-    import climb_core.system  # noqa: F401  warm imports once, as a long-lived harness would
-    from climb_core.evaluation import run_eval  # noqa: F401
+    import climb_core.system.compose  # noqa: F401  warm imports once, as a long-lived harness would
+    from climb_core.evaluation.sweep import run_eval  # noqa: F401
 
     serial_wall, rows = sweep(str(spec), tmp / "serial", 1, n)
     task_time = sum(r.time_s for r in rows)

@@ -14,7 +14,7 @@
     Both are warmed up first (imports, the first Fast Downward process). Each task is
     measured ``--repeats`` times per side, alternating which goes first, and the median is kept
     (a bare solve that returns no plan is retried and reported). Before
-    every pipeline measurement the problem-parse cache (``climb_core.pddl.parse_problem``)
+    every pipeline measurement the problem-parse cache (``climb_core.pddl.parsing.parse_problem``)
     is cleared, so the pipeline parses the task afresh as the bare side does (the
     domain-only parse stays cached, as it does across the tasks of a real run).
     Prints task, blocks, pipeline s, bare s, ratio, then the median ratio.
@@ -90,7 +90,7 @@ def bare_solve(domain: str, problem_text: str, timeout_s: float):
 
 def part_a(quick: bool, repeats: int) -> float | None:
     import climb_core
-    import climb_core.pddl
+    import climb_core.pddl.parsing
     from unified_planning.shortcuts import get_environment
 
     get_environment().credits_stream = None  # UP's credits on every engine use; the framework does the same
@@ -133,7 +133,7 @@ def part_a(quick: bool, repeats: int) -> float | None:
         steps = 0
         def measure_pipeline():
             nonlocal steps
-            climb_core.pddl.parse_problem.cache_clear()  # parse the task afresh, like the bare side
+            climb_core.pddl.parsing.parse_problem.cache_clear()  # parse the task afresh, like the bare side
             start = time.perf_counter()
             run = system.run(task_ids=[task.id], run_dir=scratch, log=False)
             pipe_times.append(time.perf_counter() - start)

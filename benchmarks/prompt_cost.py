@@ -7,7 +7,7 @@ rendered top-down image), this script renders the prompt of every CLIMB module
     domain & problem generation (no stored model, and with one), predicate update,
     predicate grounding, plan repair, and the LLM-Plan baseline
 
-exactly as the loop builds it (the module functions of ``climb_core.modules``, with a
+exactly as the loop builds it (the module functions of ``climb_core.loop.language_modules``, with a
 session that keeps the messages instead of sending them), and counts its tokens with
 litellm's token counter for a named model (``--model``, default gpt-4o; the tokenizer
 ships with litellm, nothing is fetched).
@@ -200,7 +200,7 @@ class Scenes:
 
 def render_prompts(system, task, state, scene_state) -> dict[str, str]:
     """Every module's prompt for this scene, rendered by the modules themselves."""
-    from climb_core import modules as M
+    from climb_core.loop import language_modules as M
     from climb_core.types import Plan, GroundAction, Predicate, SkillParameter, WorldModel
     from climb_tabletop import reference
 

@@ -65,7 +65,10 @@ def attacks(quick: bool) -> tuple[int, int, list[str]]:
 
 
 def mutations(quick: bool) -> tuple[int, int, list[str]]:
-    from climb_core import checks, modules, mutations as mt, replies
+    from climb_core.pddl import checks as checks
+    from climb_core.loop import language_modules as modules
+    from climb_core.loop import mutations as mt
+    from climb_core.llm import replies as replies
     from climb_core.errors import ClimbError
 
     sys.path.insert(0, str(REPO / "specs" / "fixtures"))
@@ -154,15 +157,15 @@ def faults(quick: bool) -> tuple[int, int, list[str]]:
 
 
 def crashes(quick: bool) -> tuple[int, int, list[str]]:
-    from climb_core.reporting import read_json_lines
-    from climb_core.store import ModelStore
+    from climb_core.system.observers import read_json_lines
+    from climb_core.store.model_store import ModelStore
 
     rng = random.Random(11)
     delays = [rng.uniform(1.0, 5.0) for _ in range(2 if quick else 8)]
     lost: list[str] = []
     for delay in delays:
         run_dir = Path(tempfile.mkdtemp(prefix="climb-crash-")) / "run"
-        proc = subprocess.Popen([sys.executable, "-c", "from climb_core.cli import main; main()", "compose",
+        proc = subprocess.Popen([sys.executable, "-c", "from climb_core.cli.main import main; main()", "compose",
                                  "specs/demo-offline.yaml", "--run-dir", str(run_dir), "-q"], cwd=REPO,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         time.sleep(delay)

@@ -17,11 +17,11 @@ __all__ = ["hookimpl", "compose", "load_spec", "System"]
 def __getattr__(name: str):
     # compose and the spec pull in YAML and the loop; keep `import climb_core` light.
     if name in ("compose", "System"):
-        from climb_core import system
+        from climb_core.system import compose
 
-        return getattr(system, name)
+        return getattr(compose, name)
     if name == "load_spec":
-        from climb_core.spec import load_spec
+        from climb_core.system.spec import load_spec
 
         return load_spec
     if name == "__version__":

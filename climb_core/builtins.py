@@ -27,27 +27,27 @@ def _lazy(path: str, doc: str):
 
 @hookimpl
 def register_validators(register):
-    register(_lazy("climb_core.validation:UPValidator", "unified-planning's sequential plan validator."), name="up")
+    register(_lazy("climb_core.pddl.plan_validator:UPValidator", "unified-planning's sequential plan validator."), name="up")
 
 
 @hookimpl
 def register_llm_backends(register):
-    register(_lazy("climb_core.replay:ReplayBackend", "Replays recorded or scripted exchanges from a cassette."), name="replay")
+    register(_lazy("climb_core.llm.replay_backend:ReplayBackend", "Replays recorded or scripted exchanges from a cassette."), name="replay")
 
 
 @hookimpl
 def register_perception(register):
-    register(_lazy("climb_core.perception:GroundTruthPerception", "The environment's own state, as perceived."), name="ground-truth")
+    register(_lazy("climb_core.loop.perception:GroundTruthPerception", "The environment's own state, as perceived."), name="ground-truth")
 
 
 @hookimpl
 def register_methods(register):
-    from climb_core.methods import Climb, KnownDomain, LLMPlan
+    from climb_core.loop.methods import Climb, KnownDomain, LLMPlan
 
     # In the order of the paper's Table I columns (evaluation variants keep it).
     register(KnownDomain, name="known-domain")
     register(LLMPlan, name="llm-plan")
     register(Climb, name="climb")
-    from climb_core.grounding_experiment import GroundingExperiment
+    from climb_core.loop.grounding_experiment import GroundingExperiment
 
     register(GroundingExperiment, name="grounding")

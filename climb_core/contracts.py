@@ -163,7 +163,7 @@ class TaskSuite(Protocol):
 class Method(Protocol):
     """A way of solving tasks with a composed system: the CLIMB loop, a baseline, ...
 
-    A spec names one (``method: climb``); :meth:`climb_core.system.System.run` calls
+    A spec names one (``method: climb``); :meth:`climb_core.system.compose.System.run` calls
     ``run_task`` once per task. The method resets the environment itself, and reports a
     task it cannot go on with as a failed ``TaskResult`` with the reason (or raises
     :class:`climb_core.errors.ClimbError`, which ends that task the same way).
@@ -179,7 +179,7 @@ class Method(Protocol):
     variants: Sequence[MethodVariant]
 
     def run_task(self, system: Any, run: RunContext, task: Task) -> TaskResult:
-        """Solve ``task`` with ``system`` (a :class:`climb_core.system.System`) and say how it ended."""
+        """Solve ``task`` with ``system`` (a :class:`climb_core.system.compose.System`) and say how it ended."""
         ...
 
 

@@ -261,13 +261,13 @@ def check_planner(planner: Any, timeout_s: float = PLANNER_TIMEOUT_S) -> None:
 
     ``supported_requirements`` is a frozenset of lower-case ``:``-prefixed flags
     including ``:strips``; the solvable problem comes back ``SOLVED`` with a plan that
-    :class:`climb_core.validation.UPValidator` accepts; the unsolvable one comes back
+    :class:`climb_core.pddl.plan_validator.UPValidator` accepts; the unsolvable one comes back
     with any other status and a message saying why.
 
     :param timeout_s: passed to ``solve``; the corpus takes well under a second.
     """
     from climb_core.types import Plan, PlannerResult, PlanStatus
-    from climb_core.validation import UPValidator
+    from climb_core.pddl.plan_validator import UPValidator
 
     kind = "planner"
     _contract(kind, planner)
@@ -507,7 +507,7 @@ def check_task_suite(suite: Any) -> None:
         if not isinstance(domain, str) or not domain.strip():
             raise _fail(kind, suite, f"ground_truth_domain is {_short(domain)}",
                         "give PDDL domain text, or None when the suite has no ground truth")
-        from climb_core.pddl import parse_domain
+        from climb_core.pddl.parsing import parse_domain
 
         try:
             parse_domain(domain)
@@ -533,7 +533,7 @@ def check_task_suite(suite: Any) -> None:
                         "give the problem as PDDL text, or None")
         if domain is None:
             continue  # nothing to parse it against
-        from climb_core.pddl import parse_problem
+        from climb_core.pddl.parsing import parse_problem
 
         try:
             parse_problem(domain, task.problem_pddl)
@@ -561,7 +561,7 @@ def _nonempty_sequence_of(kind, component, call: str, value, item_type: type, fi
 
 def _domain_actions(domain: str) -> dict[str, tuple[str, int]]:
     """``{normalised name: (PDDL name, arity)}`` of a domain's actions."""
-    from climb_core.pddl import parse_domain
+    from climb_core.pddl.parsing import parse_domain
 
     return {a.name.lower().replace("-", "_"): (a.name, len(a.parameters)) for a in parse_domain(domain).actions}
 
@@ -646,7 +646,7 @@ def check_world_follows_domain(env: Any, task: Any, domain: str, *, plan: Any = 
     :param plan: the plan to step; by default one ``planner`` finds.
     :param planner: a planner component; by default an installed fast-downward or pyperplan.
     """
-    from climb_core.pddl import Simulation
+    from climb_core.pddl.parsing import Simulation
     from climb_core.types import ExecutionOutcome, Observation, Plan, Task
 
     kind = "environment"
@@ -790,8 +790,8 @@ def check_plugin(name: str, host: Any = None, *, suite: str | None = None, skill
     """
     from climb_core.errors import ClimbError, UnknownComponentError
     from climb_core.plugins import did_you_mean, get_host
-    from climb_core.spec import ComponentSpec
-    from climb_core.system import build_component
+    from climb_core.system.spec import ComponentSpec
+    from climb_core.system.compose import build_component
 
     host = host if host is not None else get_host()
     infos = host.plugins()

@@ -174,7 +174,7 @@ def test_the_corpus_is_large_and_named():
 
 
 def test_an_escape_attempt_in_the_loop_is_refused_fed_back_and_regenerated(tmp_path, fresh_host):
-    from climb_core.system import compose
+    from climb_core.system.compose import compose
     from tabletop import GROUNDING, TabletopPlugin
     from test_loop import BASE, FREE_DOMAIN, T01, fence, grounding_reply, table_spec
 
@@ -199,7 +199,7 @@ def test_an_escape_attempt_in_the_loop_is_refused_fed_back_and_regenerated(tmp_p
     assert "holding: forbidden" in feedback and "__class__" in feedback
     assert "on: memory" in feedback and "128 MB" in feedback
     # The stored model keeps the regenerated functions, not the hostile ones.
-    from climb_core.store import ModelStore
+    from climb_core.store.model_store import ModelStore
 
     stored = ModelStore(tmp_path / "store").load()
     assert stored.predicate("holding").grounding == GROUNDING["holding"]

@@ -28,7 +28,7 @@ def expectation(path: Path) -> tuple[str, int | None]:
 
 
 def cli(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", "from climb_core.cli import main; main()", *args],
+    return subprocess.run([sys.executable, "-c", "from climb_core.cli.main import main; main()", *args],
                           capture_output=True, text=True, cwd=cwd, timeout=120)
 
 

@@ -18,7 +18,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def cli(*args, cwd=REPO):
-    return subprocess.run([sys.executable, "-c", "from climb_core.cli import main; main()", *args],
+    return subprocess.run([sys.executable, "-c", "from climb_core.cli.main import main; main()", *args],
                           capture_output=True, text=True, cwd=cwd, timeout=600)
 
 
@@ -97,7 +97,7 @@ def test_bad_cli_arguments_get_clear_errors(tmp_path):
 def test_missing_model_key_stops_at_once_saying_what_to_set(tmp_path, spec):
     # The real-model specs, logical and physical: no world is built before the key is missing.
     env = {k: v for k, v in os.environ.items() if not k.endswith("_API_KEY")}
-    proc = subprocess.run([sys.executable, "-c", "from climb_core.cli import main; main()", "compose", f"specs/{spec}.yaml"],
+    proc = subprocess.run([sys.executable, "-c", "from climb_core.cli.main import main; main()", "compose", f"specs/{spec}.yaml"],
                           capture_output=True, text=True, cwd=REPO, timeout=120, env=env)
     assert proc.returncode == 2
     assert "OPENAI_API_KEY" in proc.stderr and f"specs/{spec}.yaml" in proc.stderr and "Traceback" not in proc.stderr

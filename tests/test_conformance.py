@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from climb_core.plugins import PluginHost
-from climb_core.spec import ComponentSpec
-from climb_core.system import build_component
+from climb_core.system.spec import ComponentSpec
+from climb_core.system.compose import build_component
 from climb_core.testing import (
     ConformanceError,
     check_environment,
@@ -253,7 +253,7 @@ class AlwaysValid:
 
 class NoFailingStep:
     def validate(self, domain, problem, plan):
-        from climb_core.validation import UPValidator
+        from climb_core.pddl.plan_validator import UPValidator
 
         result = UPValidator().validate(domain, problem, plan)
         return attrs.evolve(result, failing_step=None)

@@ -15,10 +15,10 @@ import pytest
 from click.testing import CliRunner
 
 from climb_core import compose
-from climb_core.cli import cli
-from climb_core.cost import money, price, response_cost
+from climb_core.cli.main import cli
+from climb_core.llm.cost import money, price, response_cost
 from climb_core.errors import SpecError
-from climb_core.spec import load_spec
+from climb_core.system.spec import load_spec
 from climb_core.types import LLMResponse, TokenUsage
 from climb_litellm.testing import OpenAICompatibleServer
 from tests.test_loop import DEMO
@@ -133,7 +133,7 @@ def test_spec_validation_refuses_a_bad_max_cost(tmp_path, value, words):
 
 
 def _row(task, success, cost, **extra):
-    from climb_core.evaluation import EvalRow
+    from climb_core.evaluation.sweep import EvalRow
 
     return EvalRow(method="climb-few-shot", suite="blocksworld", task=task, repeat=0, success=success, rollouts=1,
                    llm_calls=2, cached_calls=0, prompt_tokens=3000, completion_tokens=1000, scripted=False,
@@ -143,8 +143,8 @@ def _row(task, success, cost, **extra):
 def test_the_report_gives_what_a_task_and_a_solved_task_cost(tmp_path):
     import attrs
 
-    from climb_core.evaluation import read_rows
-    from climb_core.report import write_report
+    from climb_core.evaluation.sweep import read_rows
+    from climb_core.evaluation.report import write_report
 
     rows = [attrs.asdict(_row("p01", True, 0.03)), attrs.asdict(_row("p02", False, 0.01))]
     old = attrs.asdict(_row("p03", True, None))
@@ -164,7 +164,7 @@ def test_the_report_gives_what_a_task_and_a_solved_task_cost(tmp_path):
 def test_an_unknown_price_is_reported_as_unknown(tmp_path):
     import attrs
 
-    from climb_core.report import write_report
+    from climb_core.evaluation.report import write_report
 
     (tmp_path / "results.jsonl").write_text(json.dumps(attrs.asdict(_row("p01", True, None))) + "\n")
     write_report(str(tmp_path))

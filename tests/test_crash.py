@@ -6,9 +6,9 @@ last complete line (only the very last line may be torn, and readers skip it), a
 world-model store in the run directory must load whatever version it has.
 
 Decision: the writers append each line in a single ``write`` on an ``O_APPEND``
-descriptor (``climb_core.reporting.JsonLinesAppender``); a kill in the middle of a
+descriptor (``climb_core.system.observers.JsonLinesAppender``); a kill in the middle of a
 large write can still tear the last line, so readers tolerate a torn last line
-(``climb_core.reporting.read_json_lines``, ``climb_core.evaluation.read_rows``), and a
+(``climb_core.system.observers.read_json_lines``, ``climb_core.evaluation.sweep.read_rows``), and a
 writer reopening a file ends a torn tail first, so later lines are never glued to it.
 """
 
@@ -25,8 +25,8 @@ from pathlib import Path
 
 import pytest
 
-from climb_core.reporting import JsonLinesAppender, RunLog, read_json_lines
-from climb_core.store import ModelStore
+from climb_core.system.observers import JsonLinesAppender, RunLog, read_json_lines
+from climb_core.store.model_store import ModelStore
 
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SIGKILL and /proc are POSIX/Linux")
@@ -55,7 +55,7 @@ def check_json_lines(path: Path) -> list:
 
 
 def kill_demo_at(run_dir: Path, delay: float) -> int:
-    proc = subprocess.Popen([sys.executable, "-c", "from climb_core.cli import main; main()", "compose",
+    proc = subprocess.Popen([sys.executable, "-c", "from climb_core.cli.main import main; main()", "compose",
                              "specs/demo-offline.yaml", "--run-dir", str(run_dir), "-q"], cwd=REPO,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     time.sleep(delay)

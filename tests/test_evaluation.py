@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from climb_core.evaluation import EvalRow, read_rows, run_eval
-from climb_core.metrics import cell_metrics, cumulative_rollouts, normal_interval, success_within, wilson_interval
-from climb_core.report import write_report
+from climb_core.evaluation.sweep import EvalRow, read_rows, run_eval
+from climb_core.evaluation.metrics import cell_metrics, cumulative_rollouts, normal_interval, success_within, wilson_interval
+from climb_core.evaluation.report import write_report
 
 REPO = Path(__file__).resolve().parents[1]
 DEMO = str(REPO / "specs" / "demo-offline.yaml")
@@ -120,7 +120,7 @@ def test_rerun_skips_finished_work_and_the_cache_makes_no_model_calls(tmp_path):
 
 def test_killed_sweep_finishes_only_what_was_left(tmp_path):
     out = tmp_path / "ev"
-    cmd = [sys.executable, "-c", "from climb_core.cli import main; main()", "eval", DEMO, "--out", str(out),
+    cmd = [sys.executable, "-c", "from climb_core.cli.main import main; main()", "eval", DEMO, "--out", str(out),
            "--methods", "climb-few-shot,llm-plan"]
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
@@ -141,7 +141,7 @@ def test_killed_sweep_finishes_only_what_was_left(tmp_path):
 def test_cache_exports_as_a_replay_cassette(tmp_path):
     out = tmp_path / "ev"
     run_eval(DEMO, methods=["llm-plan"], out=str(out))
-    proc = subprocess.run([sys.executable, "-c", "from climb_core.cli import main; main()", "cache", "export",
+    proc = subprocess.run([sys.executable, "-c", "from climb_core.cli.main import main; main()", "cache", "export",
                            str(out / "cache"), "--out", str(tmp_path / "cassette.jsonl")], capture_output=True, text=True)
     assert proc.returncode == 0 and "3 exchanges" in proc.stdout
     replay = run_eval(DEMO, methods=["llm-plan"], out=str(tmp_path / "ev2"), cache=False,
@@ -269,8 +269,8 @@ def test_changing_the_model_does_not_reuse_old_results(tmp_path, model_server):
 
 
 def test_a_changed_cassette_or_rollout_count_is_another_setup(tmp_path):
-    from climb_core.evaluation import describe_unit
-    from climb_core.fingerprint import digest
+    from climb_core.evaluation.sweep import describe_unit
+    from climb_core.evaluation.fingerprint import digest
 
     base = digest(describe_unit(DEMO, "climb-few-shot", "blocksworld", None))
     assert base == digest(describe_unit(DEMO, "climb-few-shot", "blocksworld", None))
@@ -287,7 +287,7 @@ def test_a_changed_cassette_or_rollout_count_is_another_setup(tmp_path):
 
 
 def test_iterations_and_predicate_entries_by_hand():
-    from climb_core.metrics import iterations, predicate_entries
+    from climb_core.evaluation.metrics import iterations, predicate_entries
 
     rows = [row("p02", repeat=1, index=1, method="climb-continual"), row("p01", repeat=1, index=0, method="climb-continual"),
             row("p02", repeat=0, index=1, method="climb-continual"), row("p01", repeat=0, index=0, method="climb-continual")]
@@ -297,7 +297,7 @@ def test_iterations_and_predicate_entries_by_hand():
 
 
 def test_the_report_draws_the_generalization_figure_from_the_stores(tmp_path):
-    from climb_core.report import _store_entries
+    from climb_core.evaluation.report import _store_entries
 
     out = tmp_path / "ev"
     run_eval(DEMO, methods=["climb-continual"], repeats=2, out=str(out))

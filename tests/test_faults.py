@@ -26,7 +26,7 @@ import pytest
 
 import climb_core
 from climb_core.errors import LLMConfigurationError, LLMConnectionError
-from climb_core.system import compose
+from climb_core.system.compose import compose
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_loop import DEMO, FIXED_DOMAIN, FLAWED_DOMAIN, P01, REUSE_P02, pddl_blocks, spec  # noqa: E402
@@ -204,7 +204,7 @@ def test_the_cli_reports_a_stopped_run_without_a_traceback(tmp_path):
         "name: gone\nsuite: {backend: blocksworld, count: 20}\nenvironment: logical\nmethod: climb\ntasks: [p01]\n"
         f"llm: {{backend: litellm, model: openai/test, api_base: '{url}', retries: 0, timeout_s: 1, backoff_s: 0.05}}\n"
     )
-    proc = subprocess.run([sys.executable, "-c", "from climb_core.cli import main; main()", "compose", str(spec_file),
+    proc = subprocess.run([sys.executable, "-c", "from climb_core.cli.main import main; main()", "compose", str(spec_file),
                            "--run-dir", str(tmp_path / "run")], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert "cannot reach the server" in proc.stderr and "Traceback" not in proc.stderr

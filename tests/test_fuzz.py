@@ -19,19 +19,22 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from climb_core import checks, modules, pddl, replies
+from climb_core.pddl import checks as checks
+from climb_core.loop import language_modules as modules
+from climb_core.pddl import parsing as pddl
+from climb_core.llm import replies as replies
 from climb_core.errors import ClimbError, PDDLError
-from climb_core.llm import ModuleFailed
-from climb_core.replies import ReplyError
+from climb_core.llm.session import ModuleFailed
+from climb_core.llm.replies import ReplyError
 from climb_core.types import Plan, Predicate
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_loop import FIXED_DOMAIN as DOMAIN, P01 as PROBLEM  # noqa: E402  the demo's good domain and problem
-from climb_core.mutations import (  # noqa: E402  the mutation corpus, shared with benchmarks/robustness.py
+from climb_core.loop.mutations import (  # noqa: E402  the mutation corpus, shared with benchmarks/robustness.py
     CHARS as _CHARS, GOOD_CODE, GOOD_PLAN, HUGE_CASES, JSON_CASES, OBJECTS, OPS, PREDICATES_JSON, SKILLS,
     good_reply, module_calls, session,
 )
-from climb_core.mutations import mutate as _mutate  # noqa: E402
+from climb_core.loop.mutations import mutate as _mutate  # noqa: E402
 
 GOOD_REPLY = good_reply(DOMAIN, PROBLEM)
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import pytest
 
-from climb_core.grounding_experiment import score_function, tuples_for
+from climb_core.loop.grounding_experiment import score_function, tuples_for
 from climb_core.sandbox import GroundingSandbox
 from climb_core.types import GroundingExample, Observation, Predicate, SkillParameter
 

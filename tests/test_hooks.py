@@ -14,9 +14,9 @@ from click.testing import CliRunner
 
 import climb_core
 from climb_core import hookspecs
-from climb_core.cli import cli as climb_cli
+from climb_core.cli.main import cli as climb_cli
 from climb_core.contracts import KINDS, check_contract
-from climb_core.system import compose
+from climb_core.system.compose import compose
 from climb_core.types import (
     Discrepancy, ExecutionOutcome, GroundAction, LLMRequest, LLMResponse, Observation, PlannerResult,
     PlanStatus, RunContext, Skill, Task, TaskObject, TaskResult, ValidationResult,

@@ -14,8 +14,8 @@ from pathlib import Path
 import attrs
 import pytest
 
-from climb_core.store import ModelStore
-from climb_core.system import compose
+from climb_core.store.model_store import ModelStore
+from climb_core.system.compose import compose
 
 sys.path.insert(0, str(Path(__file__).parent))
 from tabletop import GROUNDING, TabletopPlugin  # noqa: E402
@@ -33,7 +33,7 @@ def fence(lang: str, body: str) -> str:
 
 
 def pddl_blocks(text: str) -> list[str]:
-    from climb_core.replies import code_blocks
+    from climb_core.llm.replies import code_blocks
 
     return [body for lang, body in code_blocks(text) if lang == "pddl"]
 
@@ -272,7 +272,7 @@ def test_continuous_world_discrepancy_invents_and_grounds_a_predicate(tmp_path, 
     # grounding functions check later versions against: one whose stack also predicts the
     # block back on the table is contradicted by the stored state.
     from climb_core.sandbox import GroundingSandbox
-    from climb_core.traces import check_trace
+    from climb_core.store.traces import check_trace
 
     (trace,) = ModelStore(tmp_path / "store").traces()
     assert [str(a) for a in trace.actions] == ["(stack b2 b3)"] and trace.states[0]["gripper"]["holding"] == "b2"

@@ -15,8 +15,8 @@ import pytest
 
 import climb_core
 from climb_core.errors import PluginError, SpecError
-from climb_core.methods import get_method, method_variants
-from climb_core.spec import load_spec
+from climb_core.loop.methods import get_method, method_variants
+from climb_core.system.spec import load_spec
 from climb_core.types import MethodVariant, TaskResult
 
 CLI = [str(Path(sys.executable).with_name("climb-cli"))]
@@ -73,7 +73,7 @@ def test_the_core_methods_register_through_the_hook():
 def test_plugins_list_shows_each_method_with_its_eval_variants():
     from click.testing import CliRunner
 
-    from climb_core.cli import cli
+    from climb_core.cli.main import cli
 
     out = CliRunner().invoke(cli, ["plugins", "list"]).output
     assert "method         climb  (eval: climb-zero-shot, climb-few-shot, climb-continual)" in out

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-import climb_core.pddl as pddl
+import climb_core.pddl.parsing as pddl
 from climb_core.errors import PDDLError
 from climb_core.types import GroundAction
 

@@ -9,10 +9,10 @@ import pytest
 from click.testing import CliRunner
 
 import climb_core
-from climb_core.cli import cli
+from climb_core.cli.main import cli
 from climb_core.plugins import PluginHost
-from climb_core.spec import ComponentSpec
-from climb_core.system import build_component
+from climb_core.system.spec import ComponentSpec
+from climb_core.system.compose import build_component
 from climb_core.testing import (
     ConformanceError,
     check_method,

@@ -131,7 +131,7 @@ def test_strict_mode_re_raises_a_registration_failure(monkeypatch):
 
 
 def _cli(*args, env=None):
-    return subprocess.run([sys.executable, "-c", "from climb_core.cli import main; main()", *args],
+    return subprocess.run([sys.executable, "-c", "from climb_core.cli.main import main; main()", *args],
                           capture_output=True, text=True, env={**os.environ, **(env or {})}, timeout=120)
 
 
@@ -189,7 +189,7 @@ def test_register_commands_hook_adds_a_subcommand(fake_distribution):
 def test_importing_the_cli_and_plugins_does_not_import_heavy_libraries():
     code = (
         "import sys; from climb_core.plugins import get_host; h = get_host(); "
-        "import climb_core.cli; "
+        "import climb_core.cli.main; "
         "heavy = [m for m in ('unified_planning', 'litellm', 'pybullet', 'mujoco', 'cv2') if m in sys.modules]; "
         "print(','.join(heavy))"
     )

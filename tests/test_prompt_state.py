@@ -9,9 +9,9 @@ import re
 
 import pytest
 
-from climb_core.grounding import Grounder
-from climb_core.modules import render_message, same_pddl, state_text
-from climb_core.prompt_state import compact, grounding_state, state_json, tilt_of, yaw_of
+from climb_core.loop.grounding import Grounder
+from climb_core.loop.language_modules import render_message, same_pddl, state_text
+from climb_core.loop.prompt_state import compact, grounding_state, state_json, tilt_of, yaw_of
 from climb_core.sandbox import GroundingSandbox
 from climb_core.types import Predicate, SkillParameter
 

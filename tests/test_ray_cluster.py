@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pytest
 
-from climb_core.evaluation import plan_units, read_rows, run_eval
+from climb_core.evaluation.sweep import plan_units, read_rows, run_eval
 
 ray = pytest.importorskip("ray", reason="Ray is in requirements-dev.txt; this machine has no Ray")
 
@@ -109,7 +109,7 @@ def head():
 
 
 def _cli(*args: str, timeout: float = 540) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", "from climb_core.cli import main; main()", *args], cwd=REPO,
+    return subprocess.run([sys.executable, "-c", "from climb_core.cli.main import main; main()", *args], cwd=REPO,
                           capture_output=True, text=True, timeout=timeout, env={**os.environ, **LOOPBACK})
 
 
@@ -160,7 +160,7 @@ def test_a_spec_whose_plugin_is_missing_on_the_cluster_fails_saying_so(tmp_path,
     assert "Traceback" not in bare.stderr
 
     # A runtime environment of one's own that forgets the planner's plugin.
-    from climb_core.ray_executor import runtime_env
+    from climb_core.evaluation.ray_executor import runtime_env
 
     shipment = runtime_env("ship", DEMO, plan_units(DEMO, ["llm-plan"], ["blocksworld"], 1), None, head["gcs"])
     env = {k: v for k, v in shipment.runtime_env.items() if k != "working_dir"}
@@ -181,7 +181,7 @@ def test_ray_client_without_grpc_names_the_extra(monkeypatch):
     import builtins
 
     from climb_core.errors import ClimbError
-    from climb_core.ray_executor import _import_ray
+    from climb_core.evaluation.ray_executor import _import_ray
 
     real = builtins.__import__
 

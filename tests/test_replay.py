@@ -9,7 +9,7 @@ import pytest
 
 from climb_core.contracts import check_contract
 from climb_core.errors import LLMConfigurationError, ReplayMissError
-from climb_core.replay import ReplayBackend, exchange_to_json, write_cassette
+from climb_core.llm.replay_backend import ReplayBackend, exchange_to_json, write_cassette
 from climb_core.types import LLMRequest, LLMResponse, Message, TokenUsage
 
 

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from climb_core.checks import check_pddl, read_sexpr
+from climb_core.pddl.checks import check_pddl, read_sexpr
 from climb_core.errors import PDDLError
-from climb_core.replies import ReplyError, find_json, find_pddl, find_plan, python_functions, require_pddl
+from climb_core.llm.replies import ReplyError, find_json, find_pddl, find_plan, python_functions, require_pddl
 from climb_core.types import GroundAction, Skill, SkillParameter
 
 DOMAIN = (Path(__file__).parent / "data" / "blocks-domain.pddl").read_text()

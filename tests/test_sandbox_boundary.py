@@ -126,7 +126,7 @@ def test_without_the_jail_nothing_runs_and_require_says_what_to_do(monkeypatch):
 
 
 def test_process_only_is_an_explicit_loud_opt_out(monkeypatch, tmp_path, fresh_host):
-    from climb_core.system import compose
+    from climb_core.system.compose import compose
     from tabletop import TabletopPlugin
     from test_loop import table_spec as spec_for
 
@@ -148,7 +148,7 @@ def test_process_only_is_an_explicit_loud_opt_out(monkeypatch, tmp_path, fresh_h
 
 def test_the_spec_names_the_isolation_modes(tmp_path):
     from climb_core.errors import SpecError
-    from climb_core.spec import load_spec
+    from climb_core.system.spec import load_spec
 
     path = tmp_path / "s.yaml"
     path.write_text("name: x\nsuite: {backend: blocksworld, count: 2, seed: 0}\nenvironment: logical\n"
@@ -162,7 +162,7 @@ def test_the_spec_names_the_isolation_modes(tmp_path):
 def test_doctor_reports_the_isolation(monkeypatch):
     from click.testing import CliRunner
 
-    from climb_core.cli import cli
+    from climb_core.cli.main import cli
 
     out = CliRunner().invoke(cli, ["doctor", "--json"])
     assert out.exit_code == 0, out.output
@@ -206,7 +206,7 @@ def test_a_failure_inside_a_called_function_names_it():
 
 
 def test_the_grounder_lets_new_functions_call_the_models_existing_ones():
-    from climb_core.grounding import Grounder
+    from climb_core.loop.grounding import Grounder
     from climb_core.types import Predicate
 
     domain = "(define (domain d) (:predicates (holding ?x) (handempty)) (:action noop :parameters () :precondition () :effect ()))"
@@ -220,8 +220,8 @@ def test_the_grounder_lets_new_functions_call_the_models_existing_ones():
 
 
 def test_the_loop_accepts_and_keeps_a_grounding_function_written_with_another(tmp_path, fresh_host):
-    from climb_core.store import ModelStore
-    from climb_core.system import compose
+    from climb_core.store.model_store import ModelStore
+    from climb_core.system.compose import compose
     from tabletop import GROUNDING, TabletopPlugin
     from test_loop import BASE, FREE_DOMAIN, T01, fence, table_spec
 

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from climb_core.cli import cli
-from climb_core.scaffold import new_plugin, placeholders
+from climb_core.cli.main import cli
+from climb_core.cli.scaffold import new_plugin, placeholders
 
 REPO = Path(__file__).resolve().parents[1]
 # The venv's console script, as a person would type it.
@@ -101,7 +101,7 @@ def test_names_map_to_distribution_package_and_classes(tmp_path):
     assert "class DeskLampsWorld" in (target / "climb_desk_lamps" / "world.py").read_text()
 
 
-def test_a_built_wheel_carries_the_templates_and_the_conformance_corpus(tmp_path):
+def test_a_built_wheel_carries_the_templates_the_prompts_and_the_conformance_corpus(tmp_path):
     # Package data is easy to lose in a non-editable install: build the wheel from a copy
     # (a build writes build/ into its source folder) and look inside.
     src = tmp_path / "src"
@@ -113,7 +113,12 @@ def test_a_built_wheel_carries_the_templates_and_the_conformance_corpus(tmp_path
         cwd=src)
     (wheel,) = (tmp_path / "out").glob("climb_core-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
-    templates = {p.relative_to(REPO).as_posix() for p in (REPO / "climb_core" / "templates").rglob("*.tmpl")}
+    templates = {p.relative_to(REPO).as_posix() for p in (REPO / "climb_core" / "cli" / "templates").rglob("*.tmpl")}
+    prompts = {p.relative_to(REPO).as_posix() for p in (REPO / "climb_core" / "loop" / "prompts").glob("*.txt")}
     corpus = {p.relative_to(REPO).as_posix() for p in (REPO / "climb_core" / "testing_data").iterdir() if p.is_file()}
     assert templates and templates <= names, sorted(templates - names)
     assert corpus and corpus <= names, sorted(corpus - names)
+    assert len(prompts) == 5 and prompts <= names, sorted(prompts - names)
+    # Every subpackage of the core is in the wheel, not only the top-level modules.
+    packages = {p.parent.relative_to(REPO).as_posix() for p in (REPO / "climb_core").rglob("__init__.py")}
+    assert {f"{p}/__init__.py" for p in packages} <= names, sorted({f"{p}/__init__.py" for p in packages} - names)

@@ -7,8 +7,8 @@ import textwrap
 import pytest
 
 from climb_core.errors import SpecError
-from climb_core.spec import load_spec
-from climb_core.system import compose
+from climb_core.system.spec import load_spec
+from climb_core.system.compose import compose
 
 GOOD = """\
 name: bw

@@ -18,8 +18,8 @@ import pytest
 from click.testing import CliRunner
 
 from climb_core.errors import ClimbError
-from climb_core.model_cli import model
-from climb_core.store import ModelStore, StoreError, VersionInfo
+from climb_core.cli.model_commands import model
+from climb_core.store.model_store import ModelStore, StoreError, VersionInfo
 from climb_core.types import Predicate, SkillParameter, WorldModel
 
 REPO = Path(__file__).resolve().parents[1]
@@ -196,7 +196,7 @@ def test_incomplete_version_dirs_and_temp_leftovers_are_ignored_then_cleaned(tmp
 
 _SAVE_LOOP = textwrap.dedent("""
     import os, sys
-    from climb_core.store import ModelStore
+    from climb_core.store.model_store import ModelStore
     from climb_core.types import Predicate, SkillParameter, WorldModel
     store = ModelStore(sys.argv[1])
     prefix = sys.argv[2]
@@ -357,7 +357,7 @@ def test_model_commands_raise_climb_errors_with_hints(tmp_path):
     assert isinstance(result.exception, ClimbError) and "does not exist" in result.exception.message
 
     # Under climb-cli's group the error is printed with its hint and exit code 2.
-    from climb_core.cli import _Group
+    from climb_core.cli.main import _Group
 
     @click.group(cls=_Group)
     def top() -> None:

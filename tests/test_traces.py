@@ -13,8 +13,8 @@ import sys
 from pathlib import Path
 
 from climb_core import compose
-from climb_core.store import ModelStore
-from climb_core.traces import check_trace
+from climb_core.store.model_store import ModelStore
+from climb_core.store.traces import check_trace
 from climb_core.types import GroundAction, Trace
 
 REPO = Path(__file__).resolve().parents[1]
@@ -55,7 +55,7 @@ FORGETFUL = FIXED.replace(
 
 
 def cli(*args):
-    return subprocess.run([sys.executable, "-c", "from climb_core.cli import main; main()", *args],
+    return subprocess.run([sys.executable, "-c", "from climb_core.cli.main import main; main()", *args],
                           capture_output=True, text=True, cwd=REPO, timeout=120)
 
 

@@ -77,8 +77,8 @@ def test_the_entry_point_module_does_not_import_opencv():
 
 def test_built_from_spec_settings():
     from climb_core.errors import SpecError
-    from climb_core.spec import ComponentSpec
-    from climb_core.system import build_component
+    from climb_core.system.spec import ComponentSpec
+    from climb_core.system.compose import build_component
 
     host = PluginHost.load(extra=[("apriltag", plugin)])
     spec = ComponentSpec("perception", "perception", "apriltag",

@@ -9,7 +9,7 @@ from __future__ import annotations
 import attrs
 
 import climb_core
-from climb_core.planning import solve_with_unified_planning
+from climb_core.pddl.planning import solve_with_unified_planning
 from climb_core.types import PlannerResult
 
 

@@ -8,9 +8,9 @@ import pytest
 
 from climb_core.contracts import check_contract
 from climb_core.errors import UnsupportedRequirementError
-from climb_core.planning import check_requirements
+from climb_core.pddl.planning import check_requirements
 from climb_core.types import PlanStatus
-from climb_core.validation import UPValidator
+from climb_core.pddl.plan_validator import UPValidator
 from climb_fast_downward.plugin import FastDownwardPlanner
 
 DOMAIN = (Path(__file__).resolve().parents[3] / "tests" / "data" / "blocks-domain.pddl").read_text()

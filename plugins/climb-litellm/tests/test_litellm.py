@@ -211,7 +211,7 @@ def test_first_call_offline_prints_no_warning():
 
 
 def _prompt_message() -> Message:
-    from climb_core.modules import render_message
+    from climb_core.loop.language_modules import render_message
 
     return render_message("llm_plan", domain_description="Blocks on a table.", skills="def pickup(ob): ...",
                           task="Put b1 on b2.", objects="b1, b2 (block)")
@@ -249,7 +249,7 @@ def test_unknown_prompt_caching_setting_is_refused():
 
 
 def test_prompt_tokens_read_from_the_providers_cache_are_counted_and_priced_lower():
-    from climb_core.cost import response_cost
+    from climb_core.llm.cost import response_cost
     from climb_litellm.testing import completion_body
 
     body = completion_body("ok", "gpt-4o", prompt_tokens=2000, completion_tokens=10)

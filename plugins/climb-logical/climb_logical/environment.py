@@ -1,7 +1,7 @@
 """The ``logical`` environment: a task's ground-truth PDDL, simulated step by step.
 
 There is no continuous state here. The world *is* the ground-truth problem, advanced
-by unified-planning's simulator (through :class:`climb_core.pddl.Simulation`, which
+by unified-planning's simulator (through :class:`climb_core.pddl.parsing.Simulation`, which
 imports unified-planning only when a task is reset), and its feedback is what a plan
 validator would say: which step failed, which action, which conditions did not hold.
 """
@@ -43,7 +43,7 @@ class LogicalEnvironment:
 
     def reset(self, task: Task) -> Observation:
         """Set the world to ``task``'s ground-truth initial state and show it."""
-        from climb_core.pddl import Simulation
+        from climb_core.pddl.parsing import Simulation
 
         if task.problem_pddl is None:
             raise ClimbError(
@@ -58,7 +58,7 @@ class LogicalEnvironment:
 
     def objects(self) -> list[TaskObject]:
         """The objects of the current task, with their PDDL types."""
-        from climb_core.pddl import objects_of
+        from climb_core.pddl.parsing import objects_of
 
         return [TaskObject(name, type_) for name, type_ in objects_of(self._simulation().problem)]
 
@@ -72,7 +72,7 @@ class LogicalEnvironment:
         """
         sim = self._simulation()
         self._steps += 1
-        outcome = sim.apply(action)  # names match skills: climb_core.pddl.ground maps pick_up to pick-up
+        outcome = sim.apply(action)  # names match skills: climb_core.pddl.parsing.ground maps pick_up to pick-up
         if outcome.ok:
             return outcome
         return ExecutionOutcome(False, f"step {self._steps}: {outcome.message}", outcome.unsatisfied)

@@ -136,7 +136,7 @@ def _goal_holds_initially(domain: str, problem: str) -> bool:
     text, which costs nothing next to parsing the problem with unified-planning; any
     other goal is simulated.
     """
-    from climb_core.checks import SExpr, read_sexpr
+    from climb_core.pddl.checks import SExpr, read_sexpr
 
     tree = read_sexpr(problem, "problem")
     sections = {str(s[0]): s for s in tree[2:] if isinstance(s, SExpr) and s}
@@ -150,6 +150,6 @@ def _goal_holds_initially(domain: str, problem: str) -> bool:
            for c in conjuncts):
         init = {text(a) for a in sections[":init"][1:] if isinstance(a, SExpr)}
         return all(text(c) in init for c in conjuncts)
-    from climb_core.pddl import Simulation
+    from climb_core.pddl.parsing import Simulation
 
     return Simulation(domain, problem).goal_holds()

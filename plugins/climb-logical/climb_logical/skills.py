@@ -112,7 +112,7 @@ class PddlActionSkills(_SimulatedSkills):
 
 def _domain_actions(domain: str):
     """The actions of ``domain`` as unified-planning objects; PDDL errors name the line."""
-    from climb_core.pddl import parse_domain
+    from climb_core.pddl.parsing import parse_domain
 
     return parse_domain(domain).actions  # a located PDDLError for a domain that does not parse
 
@@ -138,7 +138,7 @@ def _skill(action, conditions: bool, static: frozenset[str] = frozenset()) -> Sk
     docstring says which predicates the action changes, in the domain's own words, but
     never its preconditions (unless ``conditions``): those are what a world model learns.
     """
-    from climb_core.pddl import fnode_to_pddl
+    from climb_core.pddl.parsing import fnode_to_pddl
 
     def type_of(param) -> str:
         if str(param.type) != "object":

@@ -6,7 +6,7 @@ import pytest
 
 from climb_core.contracts import check_contract
 from climb_core.errors import SpecError
-from climb_core.pddl import Simulation, objects_of, requirements
+from climb_core.pddl.parsing import Simulation, objects_of, requirements
 from climb_fast_downward.plugin import FastDownwardPlanner
 from climb_logical.environment import LogicalEnvironment
 from climb_logical.blocksworld import BlocksworldSuite

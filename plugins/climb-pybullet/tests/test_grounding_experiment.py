@@ -63,7 +63,7 @@ def test_labels_agree_with_the_goal_checker(examples):
 
 
 def cli(*args):
-    return subprocess.run([sys.executable, "-c", "from climb_core.cli import main; main()", *args],
+    return subprocess.run([sys.executable, "-c", "from climb_core.cli.main import main; main()", *args],
                           capture_output=True, text=True, cwd=REPO, timeout=600)
 
 

@@ -36,7 +36,7 @@ import pytest
 import climb_core
 from climb_core import compose
 from climb_core.plugins import PluginHost
-from climb_core.store import ModelStore
+from climb_core.store.model_store import ModelStore
 from climb_core.types import Task
 from climb_tabletop import curriculum as C
 from climb_pybullet import plugin as pybullet_plugin
@@ -351,7 +351,7 @@ def test_the_offline_physics_demo_runs_as_documented(tmp_path):
     import subprocess
 
     repo = Path(__file__).resolve().parents[3]
-    proc = subprocess.run([sys.executable, "-c", "from climb_core.cli import main; main()", "compose",
+    proc = subprocess.run([sys.executable, "-c", "from climb_core.cli.main import main; main()", "compose",
                            "specs/demo-physics-offline.yaml", "--run-dir", str(tmp_path / "run")],
                           capture_output=True, text=True, cwd=repo, timeout=600)
     out = proc.stdout + proc.stderr

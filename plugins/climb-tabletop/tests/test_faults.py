@@ -22,7 +22,7 @@ import pytest
 import climb_core
 from climb_core import compose
 from climb_core.plugins import PluginHost
-from climb_core.store import ModelStore
+from climb_core.store.model_store import ModelStore
 from climb_core.types import Predicate, SkillParameter, Task, WorldModel
 from climb_tabletop import curriculum as C
 from climb_tabletop import reference

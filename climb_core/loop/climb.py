@@ -1,0 +1,422 @@
+"""The CLIMB loop: build a world model, plan, execute, find where the model was wrong,
+repair it, and keep it for the next task.
+
+Per task (``climb.max_rollouts`` rollouts at most)::
+
+    model   <- the stored model (continual) or domain & problem generation
+    problem <- this task's problem, from the perceived objects and state
+    repeat:
+        plan <- planner(domain, problem); validate it against the model
+        execute action by action; after each, compare the model's prediction with
+        the world (the environment's failure, or grounding functions on the state)
+        on a failure or discrepancy: predicate update -> grounding -> plan repair,
+        the repaired problem starting from the world as it is now
+    goal reached: save the model (continual) and stop
+
+Logical worlds have no continuous state: their feedback is the environment's failure
+message. Worlds with continuous state are compared through grounding functions, which
+run only in the sandbox.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from typing import Any, Mapping
+
+import attrs
+
+from climb_core.errors import (BudgetExceeded, ClimbError, EnvironmentFault, LLMConfigurationError, LLMConnectionError,
+                               LLMError, PDDLError)
+from climb_core.loop.execution import execute_plan
+from climb_core.loop.grounding import Grounder, atom_predicate, rebase_init
+from climb_core.llm.session import LLMSession, ModuleFailed
+from climb_core.loop.language_modules import (
+    Generation,
+    ModuleContext,
+    generate_domain_and_problem,
+    ground_predicates,
+    repair_plan,
+    state_text,
+    update_predicates,
+)
+from climb_core.pddl.parsing import Simulation
+from climb_core.pddl.planning import unsupported_requirements
+from climb_core.types import Discrepancy, Observation, Plan, Predicate, RunContext, Task, TaskResult, Trace, WorldModel
+
+
+@attrs.define
+class _Episode:
+    """The working state of one task: the model, the problem, and what was spent."""
+
+    system: Any
+    run: RunContext
+    task: Task
+    session: LLMSession
+    ctx: ModuleContext
+    model: WorldModel
+    problem: str
+    continuous: bool
+    state: Mapping[str, Any]
+    steps: list = attrs.Factory(list)
+    timings: dict = attrs.Factory(lambda: defaultdict(float))
+    last_plan: Plan | None = None
+    #: What the model predicted before the failing step and after the executed ones.
+    believed_before: frozenset = frozenset()
+    believed: frozenset = frozenset()
+    #: The world's last observation, and the trace of the rollout that solved the task.
+    observation: Observation = attrs.Factory(Observation)
+    trace: Trace | None = None
+
+    @property
+    def hook(self):
+        return self.system.host.hook
+
+    def set_model(self, model: WorldModel, reason: str) -> None:
+        self.model = model
+        self.hook.model_updated(run=self.run, task=self.task, domain=model.domain, predicates=model.predicates, reason=reason)
+
+
+def run_climb(system, run: RunContext, task: Task) -> TaskResult:
+    """Run the CLIMB loop on one task and return how it ended.
+
+    The task fails cleanly, with the reason, when the model cannot be made usable, the
+    budget is spent, or the model's backend fails; the store is only ever written with
+    a model that solved its task.
+    """
+    cfg = system.spec.climb
+    session = LLMSession.for_task(system, run, task)
+    episode: _Episode | None = None
+    rollouts = 0
+    try:
+        episode = _start(system, run, task, session)
+        failure = ""
+        for rollout in range(1, cfg.max_rollouts + 1):
+            rollouts = rollout
+            failure = _rollout(episode, rollout)
+            if failure is None:
+                return _finish(task, session, episode, True, rollouts, "goal reached")
+            if rollout < cfg.max_rollouts:
+                _repair(episode, failure)
+        plural = "s" if cfg.max_rollouts != 1 else ""
+        return _finish(task, session, episode, False, rollouts,
+                       f"the goal was not reached within {cfg.max_rollouts} rollout{plural}; the last failure: {failure}")
+    except BudgetExceeded as exc:
+        return _finish(task, session, episode, False, rollouts, f"budget reached: {exc.message}")
+    except ModuleFailed as exc:
+        return _finish(task, session, episode, False, rollouts, exc.message)
+    except EnvironmentFault as fault:
+        # The world, not the model, went wrong: no repair is asked for and nothing is
+        # saved; the run records the task with what it had done (System.run).
+        if episode is not None and fault.partial is not None:
+            episode.steps.extend(fault.partial.steps)
+        fault.partial = _finish(task, session, episode, False, rollouts, "")
+        raise
+    except (LLMConfigurationError, LLMConnectionError):
+        raise  # not this task's fault: the run stops (System.run) with the message
+    except LLMError as exc:
+        return _finish(task, session, episode, False, rollouts, f"the language model failed: {exc.message}")
+
+
+def _finish(task: Task, session: LLMSession, ep: _Episode | None, success: bool, rollouts: int, reason: str) -> TaskResult:
+    timings = dict(ep.timings) if ep is not None else {}
+    timings["llm"] = session.time_s
+    return TaskResult(
+        task_id=task.id,
+        success=success,
+        method="climb",
+        rollouts=rollouts,
+        steps=tuple(ep.steps) if ep is not None else (),
+        plan=ep.last_plan if ep is not None else None,
+        reason=reason,
+        llm_calls=session.calls,
+        usage=session.usage,
+        timings=timings,
+        scripted=session.scripted, cached_calls=session.cached_calls, cost=session.cost,
+    )
+
+
+# --------------------------------------------------------------------------- start
+
+
+def _store(system, run: RunContext):
+    cfg = system.spec.climb
+    if not cfg.store or not cfg.continual:
+        return None  # the no-saving baseline starts every task from nothing
+    from climb_core.store.model_store import ModelStore
+
+    # "{run_dir}" keeps a run's model beside its log, so that a demo starts afresh.
+    return ModelStore(cfg.store.replace("{run_dir}", run.run_dir))
+
+
+def _start(system, run: RunContext, task: Task, session: LLMSession) -> _Episode:
+    env, perception = system.environment, system.perception
+    observation = env.reset(task)
+    state = perception.perceive(observation)
+    objects = tuple(env.objects())
+    ctx = ModuleContext(system.suite.domain_description, tuple(system.skills.skills()), task.text, objects,
+                        continuous=bool(state))
+    store = _store(system, run)
+    prior = store.load() if store is not None and store.exists() else None
+    if prior is not None:
+        system.host.hook.model_updated(run=run, task=task, domain=prior.domain, predicates=prior.predicates, reason="loaded")
+    continuous = bool(state)
+    gen = generate_domain_and_problem(session, ctx, state_text(state if continuous else None), prior=prior)
+    model = WorldModel(gen.domain, gen.predicates, prior.version if prior and prior.domain == gen.domain else 0,
+                       prior.task if prior and prior.domain == gen.domain else "")
+    episode = _Episode(system, run, task, session, ctx, model, gen.problem, continuous, state, observation=observation)
+    episode.set_model(model, "reused" if prior is not None and prior.domain == gen.domain else "generated")
+    if continuous:
+        _ground_missing(episode)
+        _rebase(episode)
+    return episode
+
+
+# --------------------------------------------------------------------------- rollout
+
+
+def _rollout(ep: _Episode, rollout: int) -> str | None:
+    """One rollout: plan, validate, execute. ``None`` when the goal is reached, else
+    the failure, in words, for the repair."""
+    system = ep.system
+    missing = unsupported_requirements(frozenset(system.planner.supported_requirements), ep.model.domain)
+    if missing:
+        return f"the planner cannot take the domain's requirements {' '.join(missing)}; use only {' '.join(ep.ctx.requirements)}"
+    result = system.planner.solve(ep.model.domain, ep.problem)
+    ep.timings["planning"] += result.time_s
+    validation = system.validator.validate(ep.model.domain, ep.problem, result.plan) if result.solved else None
+    system.host.hook.plan_found(run=ep.run, task=ep.task, rollout=rollout, result=result, validation=validation)
+    if not result.solved:
+        ep.last_plan = None
+        return f"the planner found no plan ({result.status.value}): {result.message}"
+    if validation is not None and not validation.valid:
+        ep.last_plan = result.plan
+        return f"the plan is not valid in the world model itself: {validation.reason}"
+    ep.last_plan = result.plan
+
+    start_problem, start_state, start_atoms = ep.problem, ep.state, ep.observation.atoms
+    expected = Simulation(ep.model.domain, ep.problem)
+    grounder = Grounder(system.sandbox()) if ep.continuous else None
+    check = StepCheck(ep, expected, grounder, frozenset(p.name for p in ep.model.predicates if p.grounding), result.plan)
+    done = execute_plan(system, ep.run, ep.task, result.plan, rollout, check)
+    ep.timings["execution"] += done.execution_s
+    ep.timings["perception"] += done.perception_s
+    ep.steps.extend(done.steps)
+    ep.state, ep.observation = done.state, done.observation
+    if done.discrepancy is None and system.environment.goal_reached():
+        ep.trace = Trace(ep.task.id, start_problem, result.plan.actions,
+                         (start_state, *done.states) if ep.continuous else (),
+                         (start_atoms, *done.atoms) if any(done.atoms) or start_atoms else ())
+        if check.surprises:
+            ep.believed = ep.believed_before = check.expected.atoms()
+            _learn_from_surprises(ep, check.surprises)
+        _save(ep)
+        return None
+    # What the model believed before the failing step, and believes now: the repair's
+    # problem must start from the world as it is after the executed actions.
+    ep.believed = check.expected.atoms()
+    found_by_check = done.discrepancy is not None and check.step == done.discrepancy.step
+    ep.believed_before = check.atoms_before if found_by_check else ep.believed
+    if done.discrepancy is None:
+        return (f"all {len(result.plan)} actions of the plan executed, but the task's goal does not hold in the world; "
+                f"the plan was:\n{_numbered(result.plan)}")
+    d = done.discrepancy
+    executed = _numbered(Plan(result.plan.actions[: d.step])) or "(none)"
+    return (f"step {d.step + 1} of the plan, {d.action}, went wrong: {d.message}.\n"
+            f"The steps before it executed as planned:\n{executed}")
+
+
+@attrs.define
+class StepCheck:
+    """The check after each executed action of a rollout: step the model's simulation
+    with the action and compare what it predicts with the world.
+
+    Logical worlds are compared through the simulation alone (the model must accept
+    the action); continuous worlds also through the grounding functions on the perceived
+    state, for the predicates that have one. It is called only after actions the world
+    carried out: a failed action leaves the model's prediction where it was.
+
+    :param episode: the task's working state (its ``state`` is kept current).
+    :param expected: the model's simulation of the plan so far.
+    :param grounder: evaluates grounding functions in the sandbox (``None``: a logical world).
+    :param grounded: the predicates that have a grounding function.
+    :param plan: the plan being executed: a surprise (a fact the model did not predict,
+        with nothing it expected missing) stops execution only when the rest of the plan
+        no longer applies from what the world shows.
+    """
+
+    episode: _Episode
+    expected: Simulation
+    grounder: Grounder | None
+    grounded: frozenset[str]
+    plan: Plan = attrs.Factory(Plan)
+    #: The step last checked, and what the model predicted before it (for the repair).
+    step: int | None = None
+    atoms_before: frozenset = frozenset()
+    #: Surprises execution went on past, to learn from once the task is solved.
+    surprises: list = attrs.Factory(list)
+
+    def __call__(self, step: int, action, observation, state: Mapping[str, Any]) -> Discrepancy | None:
+        """The discrepancy ``action`` (step ``step``) shows, or ``None`` when the world agrees with the model."""
+        ep, expected = self.episode, self.expected
+        self.atoms_before, self.step = expected.atoms(), step
+        predicted = expected.apply(action)
+        ep.state = state
+        if not predicted.ok:
+            return Discrepancy(step, action, f"the world model itself rejects {action}: {predicted.message}")
+        if self.grounder is None:
+            return None
+        perceived, errors = self.grounder.atoms(ep.model.domain, ep.problem, ep.model.predicates, state)
+        if errors:
+            return Discrepancy(step, action, "grounding functions failed on the perceived state: "
+                               + "; ".join(f"{n}: {m}" for n, m in errors.items()))
+        wanted = {a for a in expected.atoms() if atom_predicate(a) in self.grounded}
+        miss, extra = tuple(sorted(wanted - perceived)), tuple(sorted(perceived - wanted))
+        if miss or extra:
+            parts = []
+            if miss:
+                parts.append(f"the model expected {' '.join(miss)}, which the world does not show")
+            if extra:
+                parts.append(f"the world shows {' '.join(extra)}, which the model did not expect")
+            found = Discrepancy(step, action, f"after {action}: " + "; ".join(parts), miss, extra)
+            if not miss and ep.system.spec.climb.learn_from_surprises:
+                resumed = self._resumed(perceived, step)
+                if resumed is not None:  # a surprise that does not matter to this plan
+                    self.surprises.append(found)
+                    self.expected = resumed
+                    return None
+            return found
+        return None
+
+    def _resumed(self, perceived: frozenset, step: int) -> Simulation | None:
+        """The model's simulation restarted from what the world shows now (the model's
+        belief, its grounded atoms replaced by the perceived ones), when the rest of the
+        plan still applies from there; ``None`` when it does not."""
+        ep, expected = self.episode, self.expected
+        every = [f.name for f in expected.problem.fluents]
+        now = rebase_init(rebase_init(ep.problem, expected.atoms(), every), perceived, self.grounded)
+        try:
+            trial = Simulation(ep.model.domain, now)
+            if not all(trial.apply(a).ok for a in self.plan.actions[step + 1:]):
+                return None
+            return Simulation(ep.model.domain, now)
+        except PDDLError:
+            return None
+
+
+def _learn_from_surprises(ep: _Episode, surprises: list) -> None:
+    """The task is solved, but the world showed facts the model did not predict: learn
+    from them now (predicate update, grounding, repair), without a new rollout. The
+    repaired model is kept only if it still explains this task's execution; a module
+    that fails or a spent budget leaves the solving model as it is."""
+    from climb_core.store.traces import check_trace
+
+    failure = ("the task was solved: every action executed and the goal holds. But the world showed facts the "
+               "model did not predict:\n" + "\n".join(f"- step {d.step + 1} {d.action}: {d.message}" for d in surprises)
+               + "\nUpdate the model so that it predicts them; the plan itself was right.")
+    solved = ep.model
+    try:
+        _repair(ep, failure)
+    except (ModuleFailed, BudgetExceeded, LLMError) as exc:
+        if isinstance(exc, (LLMConfigurationError, LLMConnectionError)):
+            raise
+        ep.model = solved
+        ep.hook.model_updated(run=ep.run, task=ep.task, domain=solved.domain, predicates=solved.predicates,
+                              reason=f"kept: learning from the surprise failed ({exc.message})")
+        return
+    verdict = check_trace(ep.model, ep.trace, ep.system.sandbox() if ep.continuous else None) if ep.trace else None
+    if verdict is not None and not verdict.ok:
+        ep.set_model(solved, f"kept: the update from the surprise contradicts this task's execution ({verdict})")
+
+
+def _numbered(plan: Plan) -> str:
+    return "\n".join(f"{i + 1}. {a}" for i, a in enumerate(plan.actions))
+
+
+def _save(ep: _Episode) -> None:
+    """Keep the model that solved the task, with the task's trace, unless it contradicts
+    the trace of a task solved before: a model that forgets what it learned is not kept
+    (the stored version stays current)."""
+    store = _store(ep.system, ep.run)
+    if store is None:
+        return
+    from climb_core.store.traces import check_traces
+
+    earlier = [t for t in store.traces() if t.task_id != ep.task.id]
+    broken = [v for v in check_traces(ep.model, earlier, ep.system.sandbox() if ep.continuous else None) if not v.ok]
+    if broken:
+        why = "; ".join(str(v) for v in broken)
+        ep.hook.model_updated(run=ep.run, task=ep.task, domain=ep.model.domain, predicates=ep.model.predicates,
+                              reason=f"not saved: it contradicts what earlier tasks showed ({why})")
+        return
+    saved = store.save(ep.model, ep.task.id, note=f"solved {ep.task.id}")
+    if ep.trace is not None:
+        store.save_trace(ep.trace)
+    ep.model = saved
+    ep.hook.model_updated(run=ep.run, task=ep.task, domain=saved.domain, predicates=saved.predicates, reason="saved")
+
+
+# --------------------------------------------------------------------------- repair
+
+
+def _repair(ep: _Episode, failure: str) -> None:
+    """Predicate update, grounding of what is new, and plan repair from the world as it is now."""
+    believed, before = ep.believed, ep.believed_before
+    if ep.continuous:
+        now = state_text(ep.state)
+        before_text = f"The model predicted: {' '.join(sorted(before))}"
+        after_text = now
+        current = now
+    else:
+        before_text = "The model predicted these atoms: " + (" ".join(sorted(before)) or "(none)")
+        after_text = ("the failing action changed nothing in the world; the atoms the model predicts after the steps "
+                      "that did execute: " + (" ".join(sorted(believed)) or "(none)"))
+        current = ("(the world reports no continuous state) After the executed steps, the world model predicts: "
+                   + (" ".join(sorted(believed)) or "(none)"))
+    new_predicates: tuple[Predicate, ...] = ()
+    if ep.last_plan is not None:  # a plan ran (or was rejected): ask what the model missed
+        update = update_predicates(ep.session, ep.ctx, ep.model, ep.problem, ep.last_plan, failure, before_text, after_text)
+        new_predicates = update.predicates
+        if ep.continuous and new_predicates:
+            new_predicates = _ground(ep, new_predicates)
+    gen: Generation = repair_plan(ep.session, ep.ctx, ep.model, ep.problem, failure, new_predicates, current)
+    ep.problem = gen.problem
+    ep.set_model(WorldModel(gen.domain, gen.predicates), "repaired")
+    if ep.continuous:
+        _ground_missing(ep)
+        _rebase(ep)
+
+
+def _ground(ep: _Episode, predicates: tuple[Predicate, ...]) -> tuple[Predicate, ...]:
+    """``predicates`` with grounding functions the model wrote and the sandbox ran on
+    the current state without error."""
+    grounder = Grounder(ep.system.sandbox())
+
+    def test(sources):
+        library = {p.name: p.grounding for p in ep.model.predicates if p.grounding}  # callable by name
+        return grounder.test(ep.model.domain, ep.problem, predicates, sources, ep.state, library)
+
+    sources = ground_predicates(ep.session, ep.ctx, predicates, [p for p in ep.model.predicates if p.grounding], ep.state, test)
+    return tuple(attrs.evolve(p, grounding=sources[p.name]) for p in predicates)
+
+
+def _ground_missing(ep: _Episode) -> None:
+    """Write grounding functions for the model's predicates that have none."""
+    todo = tuple(p for p in ep.model.predicates if not p.grounding)
+    if not todo:
+        return
+    grounded = {p.name: p.grounding for p in _ground(ep, todo)}
+    preds = tuple(attrs.evolve(p, grounding=grounded.get(p.name, p.grounding)) for p in ep.model.predicates)
+    ep.set_model(attrs.evolve(ep.model, predicates=preds), "grounded")
+
+
+def _rebase(ep: _Episode) -> None:
+    """Set the problem's initial state to what the grounding functions perceive now."""
+    grounder = Grounder(ep.system.sandbox())
+    perceived, errors = grounder.atoms(ep.model.domain, ep.problem, ep.model.predicates, ep.state)
+    if errors:
+        raise ModuleFailed("grounding functions failed on the perceived state: " + "; ".join(f"{n}: {m}" for n, m in errors.items()))
+    grounded = [p.name for p in ep.model.predicates if p.grounding]
+    try:
+        ep.problem = rebase_init(ep.problem, perceived, grounded)
+    except PDDLError as exc:  # pragma: no cover - the problem passed the checks already
+        raise ClimbError(f"could not set the problem's initial state: {exc.message}") from exc
