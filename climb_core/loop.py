@@ -39,6 +39,7 @@ from climb_core.modules import (
     state_text,
     update_predicates,
 )
+from climb_core.modules import FAILING_STEP_HEADINGS
 from climb_core.pddl import Simulation
 from climb_core.planning import unsupported_requirements
 from climb_core.types import Discrepancy, Observation, Plan, Predicate, RunContext, Task, TaskResult, Trace, WorldModel
@@ -63,6 +64,9 @@ class _Episode:
     #: What the model predicted before the failing step and after the executed ones.
     believed_before: frozenset = frozenset()
     believed: frozenset = frozenset()
+    #: What those two are, as predicate update heads them: the states around the failing
+    #: step only when a step failed (:func:`_rollout` and the surprise learning set it).
+    state_headings: tuple[str, str] = ("What the model last predicted", "The state now")
     #: The world's last observation, and the trace of the rollout that solved the task.
     observation: Observation = attrs.Factory(Observation)
     trace: Trace | None = None
@@ -178,6 +182,7 @@ def _rollout(ep: _Episode, rollout: int) -> str | None:
     """One rollout: plan, validate, execute. ``None`` when the goal is reached, else
     the failure, in words, for the repair."""
     system = ep.system
+    ep.state_headings = ("What the model last predicted", "The state now")
     missing = unsupported_requirements(frozenset(system.planner.supported_requirements), ep.model.domain)
     if missing:
         return f"the planner cannot take the domain's requirements {' '.join(missing)}; use only {' '.join(ep.ctx.requirements)}"
@@ -208,6 +213,7 @@ def _rollout(ep: _Episode, rollout: int) -> str | None:
                          (start_atoms, *done.atoms) if any(done.atoms) or start_atoms else ())
         if check.surprises:
             ep.believed = ep.believed_before = check.expected.atoms()
+            ep.state_headings = ("The state the model predicted after the task", "The state after the task")
             _learn_from_surprises(ep, check.surprises)
         _save(ep)
         return None
@@ -217,9 +223,11 @@ def _rollout(ep: _Episode, rollout: int) -> str | None:
     found_by_check = done.discrepancy is not None and check.step == done.discrepancy.step
     ep.believed_before = check.atoms_before if found_by_check else ep.believed
     if done.discrepancy is None:
+        ep.state_headings = ("The state the model predicts after the plan", "The state after the plan")
         return (f"all {len(result.plan)} actions of the plan executed, but the task's goal does not hold in the world; "
                 f"the plan was:\n{_numbered(result.plan)}")
     d = done.discrepancy
+    ep.state_headings = FAILING_STEP_HEADINGS
     executed = _numbered(Plan(result.plan.actions[: d.step])) or "(none)"
     return (f"step {d.step + 1} of the plan, {d.action}, went wrong: {d.message}.\n"
             f"The steps before it executed as planned:\n{executed}")
@@ -368,13 +376,15 @@ def _repair(ep: _Episode, failure: str) -> None:
         current = now
     else:
         before_text = "The model predicted these atoms: " + (" ".join(sorted(before)) or "(none)")
-        after_text = ("the failing action changed nothing in the world; the atoms the model predicts after the steps "
-                      "that did execute: " + (" ".join(sorted(believed)) or "(none)"))
+        after_text = (("the failing action changed nothing in the world; " if ep.state_headings == FAILING_STEP_HEADINGS
+                       else "") + "the atoms the model predicts after the steps that did execute: "
+                      + (" ".join(sorted(believed)) or "(none)"))
         current = ("(the world reports no continuous state) After the executed steps, the world model predicts: "
                    + (" ".join(sorted(believed)) or "(none)"))
     new_predicates: tuple[Predicate, ...] = ()
     if ep.last_plan is not None:  # a plan ran (or was rejected): ask what the model missed
-        update = update_predicates(ep.session, ep.ctx, ep.model, ep.problem, ep.last_plan, failure, before_text, after_text)
+        update = update_predicates(ep.session, ep.ctx, ep.model, ep.problem, ep.last_plan, failure, before_text, after_text,
+                                   ep.state_headings)
         new_predicates = update.predicates
         if ep.continuous and new_predicates:
             new_predicates = _ground(ep, new_predicates)

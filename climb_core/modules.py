@@ -90,20 +90,55 @@ class PredicateUpdate:
 # --------------------------------------------------------------------------- formatting
 
 
+def skill_line(skill: Skill, typed: bool = True) -> str:
+    """One skill on one line, as the model reads it: ``stack(ob: block, underob: block):
+    what it does``, the parameters' types as annotations (so that the PDDL action types
+    them as the skill does; ``typed=False`` leaves them out) and the first paragraph of
+    its docstring (what it does and needs; a library puts details it does not want shown
+    after a blank line)."""
+    params = ", ".join(p.name if not typed or p.type in ("", "object") else f"{p.name}: {p.type}" for p in skill.parameters)
+    summary = " ".join(skill.docstring.strip().split("\n\n")[0].split())
+    return f"{skill.name}({params})" + (f": {summary}" if summary else "")
+
+
 def skills_text(skills: Sequence[Skill]) -> str:
-    """The skills as Python signatures with their parameters' types and docstrings, as
-    the model reads them."""
-    return "\n\n".join(s.typed_signature for s in skills)
+    """The skills, one line each (:func:`skill_line`). When every parameter of every
+    skill has the same type, a first line says so once and the lines leave it out."""
+    types = {p.type for s in skills for p in s.parameters}
+    if len(types) == 1 and not types & {"", "object"}:
+        return f"(every parameter has type {types.pop()})\n" + "\n".join(skill_line(s, typed=False) for s in skills)
+    return "\n".join(skill_line(s) for s in skills)
 
 
 def objects_text(objects: Iterable[TaskObject]) -> str:
-    """``b1, b2, b3 (block); left, right (gripper)``: the names of each type together,
-    types in the order they first appear."""
+    """``b1 to b3 (block); left, right (gripper)``: the names of each type together, types
+    in the order they first appear; a run of three or more names that differ only in a
+    number counting up by one is written as its first and last (``b1 to b10``)."""
     by_type: dict[str, list[str]] = {}
     for o in objects:
         by_type.setdefault(o.type, []).append(o.name)
-    parts = [", ".join(names) + (f" ({t})" if t != "object" else "") for t, names in by_type.items()]
+    parts = [", ".join(_runs(names)) + (f" ({t})" if t != "object" else "") for t, names in by_type.items()]
     return "; ".join(parts) or "(none)"
+
+
+def _runs(names: Sequence[str]) -> list[str]:
+    """``["b1", "b2", "b3", "c"]`` -> ``["b1 to b3", "c"]``: runs of three or more names."""
+    import re
+
+    runs: list[list[str]] = []
+    key = None  # (stem, number) of the last name of the current run
+    for name in names:
+        m = re.fullmatch(r"(.*?)([1-9][0-9]*|0)", name)
+        here = (m.group(1), int(m.group(2))) if m else None
+        if here and key and runs and here == (key[0], key[1] + 1):
+            runs[-1].append(name)
+        else:
+            runs.append([name])
+        key = here
+    shown: list[str] = []
+    for r in runs:
+        shown += [f"{r[0]} to {r[-1]}"] if len(r) >= 3 else r
+    return shown
 
 
 def state_text(state: Mapping[str, Any] | None, atoms: Iterable[str] = ()) -> str:
@@ -181,13 +216,16 @@ def grounding_text(predicates: Iterable[Predicate]) -> str:
     return "```python\n" + "\n\n".join(sources) + "\n```" if sources else "(none)"
 
 
-def predicates_text(predicates: Iterable[Predicate], typed: bool = True) -> str:
+def predicates_text(predicates: Iterable[Predicate], typed: bool = True, described_only: bool = False) -> str:
     """One predicate per line: ``(on ?a - block ?b - block): a is on b``; untyped
-    (``(on ?a ?b)``) where the domain beside it gives the types."""
+    (``(on ?a ?b)``) where the domain beside it gives the types. ``described_only``
+    leaves out the predicates without a description: beside a domain that declares them,
+    their line would repeat it and add nothing."""
     def head(p: Predicate) -> str:
         return p.signature() if typed else "(" + " ".join([p.name, *(f"?{a.name}" for a in p.parameters)]) + ")"
 
-    lines = [f"- {head(p)}: {p.description or '(no description)'}" for p in predicates]
+    lines = [f"- {head(p)}: {p.description or '(no description)'}" for p in predicates
+             if p.description or not described_only]
     return "\n".join(lines) or "(none)"
 
 
@@ -322,8 +360,8 @@ def generate_domain_and_problem(session: LLMSession, ctx: ModuleContext, state_d
     if prior is not None:
         prior_text = (
             "## A world model learned on earlier tasks\nIt worked before: reuse it. Change it only where this task needs more; "
-            "if it needs nothing more, repeat it unchanged.\n\n```pddl\n" + pddl_text(prior.domain) + "\n```\n\nIts predicates:\n"
-            + predicates_text(prior.predicates, typed=False)
+            "if it needs nothing more, repeat it unchanged.\n\n```pddl\n" + pddl_text(prior.domain) + "\n```\n\nWhat its predicates mean:\n"
+            + predicates_text(prior.predicates, typed=False, described_only=True)
         )
     prompt = render_message("domain_problem_generation", domain_description=ctx.domain_description,
                             skills=skills_text(ctx.skills), prior=prior_text, task=ctx.task_text,
@@ -346,12 +384,24 @@ def generate_domain_and_problem(session: LLMSession, ctx: ModuleContext, state_d
                        "the domain and the problem in two ```pddl blocks and the predicates in a ```json block")
 
 
+#: The headings of predicate update's two states when a step of the plan failed.
+FAILING_STEP_HEADINGS = ("The state before the failing step", "The state after the failing step")
+
+
 def update_predicates(session: LLMSession, ctx: ModuleContext, model: WorldModel, problem: str, plan: Plan,
-                      failure: str, state_before: str, state_after: str) -> PredicateUpdate:
-    """Predicate update: what the model was missing, after a failure or discrepancy."""
+                      failure: str, state_before: str, state_after: str,
+                      headings: tuple[str, str] = FAILING_STEP_HEADINGS) -> PredicateUpdate:
+    """Predicate update: what the model was missing, after a failure or discrepancy.
+
+    :param headings: what ``state_before`` and ``state_after`` are, as the prompt heads
+        them: by default the states around the failing step; the loop names others when no
+        step failed (a goal that does not hold, a surprise after a solved task).
+    """
+    before_heading, after_heading = headings
     prompt = render_message("predicate_update", domain_description=ctx.domain_description, domain=pddl_text(model.domain),
                     problem=problem_text(problem, ctx.continuous), plan="\n".join(f"{i + 1}. {a}" for i, a in enumerate(plan.actions)) or "(none)",
-                    failure=failure, state_before=state_before, state_after=state_after)
+                    failure=failure, before_heading=before_heading, state_before=state_before,
+                    after_heading=after_heading, state_after=state_after)
 
     def parse(reply: str) -> PredicateUpdate:
         preds = parse_predicates(reply, required=True)

@@ -326,7 +326,8 @@ def test_the_skills_parameter_types_reach_the_models_prompts(tmp_path):
     _, log = run(tmp_path, DEMO[:3])
     for module in ("domain_problem_generation", "plan_repair"):
         (prompt,) = prompts(log, module)
-        assert "def stack(ob: block, underob: block):" in prompt and "def pickup(ob: block):" in prompt, module
+        # Every skill of the logical BlocksWorld takes blocks: the type is said once.
+        assert "(every parameter has type block)\npickup(ob): " in prompt and "\nstack(ob, underob): " in prompt, module
 
 
 def test_llm_plan_baseline_scores_a_wrong_plan_as_failed(tmp_path):

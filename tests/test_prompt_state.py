@@ -126,14 +126,14 @@ def test_grounding_functions_read_the_keys_the_prompt_shows_in_the_sandbox():
 
 
 def test_prompts_put_the_stable_part_first_and_mark_where_it_ends():
-    fields = dict(domain_description="Blocks.", skills="def pickup(ob): ...", prior="", objects="b1 (block)",
+    fields = dict(domain_description="Blocks.", skills="pickup(ob): Grasp ob.", prior="", objects="b1 (block)",
                   requirements=":strips")
     one = render_message("domain_problem_generation", task="Stack b1.", state=state_text(perceived(2)), **fields)
     two = render_message("domain_problem_generation", task="Unstack b1.", state=state_text(perceived(3)), **fields)
     assert one.cache_prefix == two.cache_prefix > 0
     assert one.content[:one.cache_prefix] == two.content[:two.cache_prefix]
     stable, changing = one.content[:one.cache_prefix], one.content[one.cache_prefix:]
-    assert "## What to reply" in stable and "Blocks." in stable
+    assert "## Reply with" in stable and "Blocks." in stable
     assert "Stack b1." in changing and "```json" in changing and "%%" not in one.content
 
 
@@ -141,3 +141,24 @@ def test_a_stored_domain_repeated_in_another_layout_is_the_same_domain():
     stored = "(define (domain d)\n  (:predicates (on ?x ?y)) ; x on y\n  (:action a :parameters (?x) :effect (on ?x ?x)))"
     assert same_pddl(stored, "(define (domain d)\n(:predicates (on ?x ?y))\n(:action a\n :parameters (?x)\n :effect (on ?x ?x)))")
     assert not same_pddl(stored, stored.replace("(on ?x ?x)))", "(not (on ?x ?x))))"))
+
+
+def test_skills_show_as_one_line_each_with_their_types():
+    from climb_core.modules import skills_text
+    from climb_core.types import Skill, SkillParameter
+
+    same = [Skill("pickup", (SkillParameter("ob", "block"),), "Grasp ob.\n\nDetails the model need not read."),
+            Skill("stack", (SkillParameter("ob", "block"), SkillParameter("under", "block")), "Put the held ob\n  on under.")]
+    assert skills_text(same) == "(every parameter has type block)\npickup(ob): Grasp ob.\nstack(ob, under): Put the held ob on under."
+    mixed = [same[0], Skill("grasp", (SkillParameter("g", "gripper"), SkillParameter("o")), "Close g on o.")]
+    assert skills_text(mixed) == "pickup(ob: block): Grasp ob.\ngrasp(g: gripper, o): Close g on o."
+
+
+def test_objects_show_runs_of_numbered_names_by_their_ends():
+    from climb_core.modules import objects_text
+    from climb_core.types import TaskObject
+
+    objs = [TaskObject(f"b{i}", "block") for i in range(1, 11)] + [TaskObject("left", "gripper"), TaskObject("right", "gripper")]
+    assert objects_text(objs) == "b1 to b10 (block); left, right (gripper)"
+    gaps = [TaskObject(n, "block") for n in ("b1", "b2", "b4", "b5", "b6", "b10")]
+    assert objects_text(gaps) == "b1, b2, b4 to b6, b10 (block)"

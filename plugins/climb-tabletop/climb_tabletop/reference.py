@@ -89,15 +89,12 @@ DOMAIN = """\
 """
 
 DESCRIPTION = (
-    "5 cm cubes, each a different colour, stand on a table in front of a robot arm (a Franka Panda with a "
-    "two-finger gripper), on the table or on one another; a block can also rest on two blocks standing side by "
-    "side, like a bridge. The gripper holds at most one block. The robot faces north: 'behind' a block is "
-    "farther from the robot, 'in front of' closer, 'right of' and 'left of' are the robot's right and left; "
-    "side by side means 7 cm from centre to centre. The robot can pick a block up, put the held block down on "
-    "the table, stack it on a block, lift a block off the block it rests on, put it down between two blocks, "
-    "on top of two blocks, or on the table in front of, behind, right of or left of a block. Physics decides "
-    "what happens: a block put down off-centre or over a gap can fall, and lifting a block carries or knocks "
-    "over what stands on it."
+    "5 cm cubes on a table, before a robot arm whose two-finger gripper holds at most one block. A block stands on "
+    "the table, on a block, or across two blocks side by side like a bridge. The robot stands at the origin facing +x: "
+    "'behind' a block is farther (+x), 'in front of' closer (-x), 'left of' +y, 'right of' -y; side by side means "
+    "7 cm from centre to centre (a 2 cm gap). After placing a block the arm opens the gripper and moves away. "
+    "Physics decides: a block put down off-centre or over a gap can fall; lifting a block carries or knocks over "
+    "what stands on it."
 )
 
 

@@ -42,32 +42,22 @@ from climb_tabletop.curriculum import SIZE, SPACING
 from climb_tabletop.state import blocks_of
 
 #: The skills' descriptions, what the language model reads: name -> (parameters, docstring).
+#: One sentence each, what the arm does physically; what every placing skill shares (it
+#: opens the fingers and moves the arm away; "side by side" is 7 cm centre to centre) is
+#: said once, in the suite's domain text (:data:`climb_tabletop.reference.DESCRIPTION`).
 DOCS: dict[str, tuple[tuple[str, ...], str]] = {
-    "pickup": (("ob",), "Grasp block ob from above where it stands and lift it clear of the table and the other "
-               "blocks. The hand comes straight down over ob and closes its fingers at ob's middle."),
-    "putdown": (("ob",), "Put the held block ob down on the table, upright, on a free spot near where it was picked "
-                "up, open the fingers and move the arm away."),
-    "stack": (("ob", "underob"), "Lower the held block ob straight down onto the top of block underob, centred on "
-              "it, open the fingers and move the arm away."),
-    "unstack": (("ob", "underob"), "Grasp block ob, which rests on top of block underob, from above and lift it off "
-                "underob and clear of the other blocks."),
-    "place_between": (("ob", "a", "b"), "Lower the held block ob onto the table midway between blocks a and b (in "
-                      "the gap between them, at their height), open the fingers and move the arm away. The gap must "
-                      "be wider than a block for ob to fit."),
-    "stack_on_two": (("ob", "a", "b"), "Lower the held block ob onto the tops of the two blocks a and b, centred "
-                     "over the point midway between them, so that it rests on both like a bridge; open the fingers "
-                     "and move the arm away. a and b should stand side by side, nearly touching."),
-    "place_in_front_of": (("ob", "ref"), "Put the held block ob down on the table directly in front of block ref "
-                          "(on the robot's side of ref, 7 cm from centre to centre, leaving a 2 cm gap), open the "
-                          "fingers and move the arm away."),
-    "place_behind": (("ob", "ref"), "Put the held block ob down on the table directly behind block ref (on the "
-                     "far side of ref from the robot, 7 cm from centre to centre), open the fingers and move the arm "
-                     "away."),
-    "place_to_right_of": (("ob", "ref"), "Put the held block ob down on the table directly to the right of block "
-                          "ref as the robot sees it (7 cm from centre to centre), open the fingers and move the arm "
-                          "away."),
-    "place_to_left_of": (("ob", "ref"), "Put the held block ob down on the table directly to the left of block ref "
-                         "as the robot sees it (7 cm from centre to centre), open the fingers and move the arm away."),
+    "pickup": (("ob",), "Grasp ob from straight above and lift it clear of the other blocks."),
+    "putdown": (("ob",), "Put the held ob upright on a free spot of the table near where it was picked up."),
+    "stack": (("ob", "underob"), "Lower the held ob onto the top of underob, centred."),
+    "unstack": (("ob", "underob"), "Grasp ob from above and lift it off underob, clear of the other blocks."),
+    "place_between": (("ob", "a", "b"), "Put the held ob on the table midway between a and b; it fits only if "
+                      "their gap is wider than a block."),
+    "stack_on_two": (("ob", "a", "b"), "Lower the held ob onto the tops of a and b, centred between them like a "
+                     "bridge; a and b should stand side by side."),
+    "place_in_front_of": (("ob", "ref"), "Put the held ob on the table side by side with ref, in front of it."),
+    "place_behind": (("ob", "ref"), "Put the held ob on the table side by side with ref, behind it."),
+    "place_to_right_of": (("ob", "ref"), "Put the held ob on the table side by side with ref, right of it."),
+    "place_to_left_of": (("ob", "ref"), "Put the held ob on the table side by side with ref, left of it."),
 }
 
 #: Offsets (dx, dy) of the side-by-side placements, in the world frame.
