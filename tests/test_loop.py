@@ -82,6 +82,7 @@ def test_failure_at_a_step_is_repaired_and_the_model_carries_to_the_next_task(tm
     update = prompts(log, "predicate_update")[0]
     assert "(pickup b2)" in update and "(clear b2) did not hold" in update
     assert "(on b3 b2)" in update  # the model's predicted state before the failing step
+    assert "## The state before the failing step\n" in update and "## The state after the failing step\n" in update
     repair = prompts(log, "plan_repair")[0]
     assert "step 3 of the plan" in repair and "(unstack b1 b3)" in repair and "(putdown b1)" in repair
     # The second task's generation got the stored model as its prior.
@@ -383,6 +384,9 @@ def test_a_surprise_that_does_not_matter_is_learned_after_the_task_without_a_rol
     assert not [e for e in log if e["event"] == "discrepancy_found"]  # execution went on
     update = prompts(log, "predicate_update")[0]
     assert "the task was solved" in update and "(clear b2)" in update
+    # No step failed: the states are headed by what they are.
+    assert "## The state the model predicted after the task\n" in update and "## The state after the task\n" in update
+    assert "failing step" not in update
     stored = ModelStore(tmp_path / "store").load()
     assert stored.domain.strip() == LEARNED_DOMAIN.strip()  # the repaired model, checked against the trace, is kept
 
