@@ -470,7 +470,7 @@ def check_skill_library(skills: Any) -> None:
         if len(set(params)) != len(params):
             raise _fail(kind, skills, f"{where} repeats a parameter name: {', '.join(params)}",
                         "give each parameter a distinct name")
-        for shown in (skill.signature, skill.typed_signature):  # the language model reads the typed one
+        for shown in (skill.signature, skill.typed_signature):  # valid Python: the names and types read as a signature
             try:
                 ast.parse(shown)
             except SyntaxError as exc:

@@ -160,7 +160,9 @@ class SkillParameter:
 
 @attrs.frozen
 class Skill:
-    """A robot skill as the language model reads it: a Python signature and a docstring."""
+    """A robot skill as the language model reads it: a name, typed parameters and a
+    docstring whose first paragraph says what it does (the prompts show one line,
+    :func:`climb_core.modules.skill_line`)."""
 
     name: str
     parameters: tuple[SkillParameter, ...] = attrs.field(default=(), converter=_tuple)
@@ -179,8 +181,9 @@ class Skill:
     @property
     def typed_signature(self) -> str:
         """The skill as Python source with each parameter's type as its annotation,
-        ``def stack(ob: block, underob: block):``, and its docstring: what the language
-        model reads, so that it types the PDDL action's parameters as the skill does.
+        ``def stack(ob: block, underob: block):``, and its docstring (the prompts show the
+        shorter :func:`climb_core.modules.skill_line`; this form checks that the
+        skill's names and types make a valid signature).
 
         A parameter of type ``object`` (the default: untyped) has no annotation; a type
         that is not a Python name (``small-block``) is written as a string.
