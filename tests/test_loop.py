@@ -124,6 +124,21 @@ def test_unsolvable_problem_goes_to_plan_repair(tmp_path):
     assert prompts(log, "predicate_update") == []  # nothing ran, so nothing to learn from a state
 
 
+def test_a_plan_that_runs_but_misses_the_goal_is_updated_with_the_states_after_the_plan(tmp_path):
+    # The model's problem asks for the wrong goal: every action executes, the task's goal does not hold.
+    wrong = P01.replace("(:goal (on b2 b3))", "(:goal (ontable b1))")
+    assert wrong != P01
+    first = "A model.\n" + fence("pddl", FIXED_DOMAIN) + "\n" + fence("pddl", wrong)
+    update = "The domain is right; the goal was wrong.\n```json\n[]\n```"
+    fixed = "The task's goal.\n" + fence("pddl", FIXED_DOMAIN) + "\n" + fence("pddl", P01_NOW)
+    result, log = run(tmp_path, [first, update, fixed])
+    assert result.results[0].success and result.results[0].rollouts == 2, result.results[0].reason
+    (prompt,) = prompts(log, "predicate_update")
+    assert "the task's goal does not hold" in prompt
+    assert "## The state the model predicts after the plan\n" in prompt and "## The state after the plan\n" in prompt
+    assert "failing step" not in prompt and "failing action" not in prompt
+
+
 def test_planner_timeout_ends_the_task_with_the_reason(tmp_path):
     good = "Model.\n" + fence("pddl", FIXED_DOMAIN) + "\n" + fence("pddl", P01)
     s = spec(tmp_path, [good], max_rollouts=1)
