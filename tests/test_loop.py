@@ -82,6 +82,7 @@ def test_failure_at_a_step_is_repaired_and_the_model_carries_to_the_next_task(tm
     update = prompts(log, "predicate_update")[0]
     assert "(pickup b2)" in update and "(clear b2) did not hold" in update
     assert "(on b3 b2)" in update  # the model's predicted state before the failing step
+    assert "## The state before the failing step\n" in update and "## The state after the failing step\n" in update
     repair = prompts(log, "plan_repair")[0]
     assert "step 3 of the plan" in repair and "(unstack b1 b3)" in repair and "(putdown b1)" in repair
     # The second task's generation got the stored model as its prior.
@@ -121,6 +122,21 @@ def test_unsolvable_problem_goes_to_plan_repair(tmp_path):
     repair = prompts(log, "plan_repair")[0]
     assert "found no plan (unsolvable)" in repair
     assert prompts(log, "predicate_update") == []  # nothing ran, so nothing to learn from a state
+
+
+def test_a_plan_that_runs_but_misses_the_goal_is_updated_with_the_states_after_the_plan(tmp_path):
+    # The model's problem asks for the wrong goal: every action executes, the task's goal does not hold.
+    wrong = P01.replace("(:goal (on b2 b3))", "(:goal (ontable b1))")
+    assert wrong != P01
+    first = "A model.\n" + fence("pddl", FIXED_DOMAIN) + "\n" + fence("pddl", wrong)
+    update = "The domain is right; the goal was wrong.\n```json\n[]\n```"
+    fixed = "The task's goal.\n" + fence("pddl", FIXED_DOMAIN) + "\n" + fence("pddl", P01_NOW)
+    result, log = run(tmp_path, [first, update, fixed])
+    assert result.results[0].success and result.results[0].rollouts == 2, result.results[0].reason
+    (prompt,) = prompts(log, "predicate_update")
+    assert "the task's goal does not hold" in prompt
+    assert "## The state the model predicts after the plan\n" in prompt and "## The state after the plan\n" in prompt
+    assert "failing step" not in prompt and "failing action" not in prompt
 
 
 def test_planner_timeout_ends_the_task_with_the_reason(tmp_path):
@@ -326,7 +342,8 @@ def test_the_skills_parameter_types_reach_the_models_prompts(tmp_path):
     _, log = run(tmp_path, DEMO[:3])
     for module in ("domain_problem_generation", "plan_repair"):
         (prompt,) = prompts(log, module)
-        assert "def stack(ob: block, underob: block):" in prompt and "def pickup(ob: block):" in prompt, module
+        # Every skill of the logical BlocksWorld takes blocks: the type is said once.
+        assert "(every parameter has type block)\npickup(ob): " in prompt and "\nstack(ob, underob): " in prompt, module
 
 
 def test_llm_plan_baseline_scores_a_wrong_plan_as_failed(tmp_path):
@@ -382,6 +399,9 @@ def test_a_surprise_that_does_not_matter_is_learned_after_the_task_without_a_rol
     assert not [e for e in log if e["event"] == "discrepancy_found"]  # execution went on
     update = prompts(log, "predicate_update")[0]
     assert "the task was solved" in update and "(clear b2)" in update
+    # No step failed: the states are headed by what they are.
+    assert "## The state the model predicted after the task\n" in update and "## The state after the task\n" in update
+    assert "failing step" not in update
     stored = ModelStore(tmp_path / "store").load()
     assert stored.domain.strip() == LEARNED_DOMAIN.strip()  # the repaired model, checked against the trace, is kept
 
