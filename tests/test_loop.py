@@ -402,6 +402,10 @@ def test_a_surprise_that_does_not_matter_is_learned_after_the_task_without_a_rol
     # No step failed: the states are headed by what they are.
     assert "## The state the model predicted after the task\n" in update and "## The state after the task\n" in update
     assert "failing step" not in update
+    # What the model predicted is its own prediction of the plan, which lacked the
+    # surprise, not the one restarted from the world at the surprise.
+    (predicted,) = [line for line in update.splitlines() if line.startswith("The model predicted: ")]
+    assert "(on b2 b3)" in predicted and "(clear b2)" not in predicted
     stored = ModelStore(tmp_path / "store").load()
     assert stored.domain.strip() == LEARNED_DOMAIN.strip()  # the repaired model, checked against the trace, is kept
 

@@ -201,7 +201,8 @@ def _rollout(ep: _Episode, rollout: int) -> str | None:
     start_problem, start_state, start_atoms = ep.problem, ep.state, ep.observation.atoms
     expected = Simulation(ep.model.domain, ep.problem)
     grounder = Grounder(system.sandbox()) if ep.continuous else None
-    check = StepCheck(ep, expected, grounder, frozenset(p.name for p in ep.model.predicates if p.grounding), result.plan)
+    check = StepCheck(ep, expected, grounder, frozenset(p.name for p in ep.model.predicates if p.grounding), result.plan,
+                      own=Simulation(ep.model.domain, ep.problem))
     done = execute_plan(system, ep.run, ep.task, result.plan, rollout, check)
     ep.timings["execution"] += done.execution_s
     ep.timings["perception"] += done.perception_s
@@ -212,7 +213,9 @@ def _rollout(ep: _Episode, rollout: int) -> str | None:
                          (start_state, *done.states) if ep.continuous else (),
                          (start_atoms, *done.atoms) if any(done.atoms) or start_atoms else ())
         if check.surprises:
-            ep.believed = ep.believed_before = check.expected.atoms()
+            # Learn against the model's own prediction of the whole plan, not the one
+            # restarted from the world at a surprise (which already holds the surprise).
+            ep.believed = ep.believed_before = check.own.atoms()
             ep.state_headings = ("The state the model predicted after the task", "The state after the task")
             _learn_from_surprises(ep, check.surprises)
         _save(ep)
@@ -262,12 +265,17 @@ class StepCheck:
     atoms_before: frozenset = frozenset()
     #: Surprises execution went on past, to learn from once the task is solved.
     surprises: list = attrs.Factory(list)
+    #: The model's own prediction of the plan from its start, never restarted from what
+    #: the world shows: what the model is taught against after a surprise.
+    own: Simulation | None = None
 
     def __call__(self, step: int, action, observation, state: Mapping[str, Any]) -> Discrepancy | None:
         """The discrepancy ``action`` (step ``step``) shows, or ``None`` when the world agrees with the model."""
         ep, expected = self.episode, self.expected
         self.atoms_before, self.step = expected.atoms(), step
         predicted = expected.apply(action)
+        if self.own is not None and self.own is not expected:
+            self.own.apply(action)
         ep.state = state
         if not predicted.ok:
             return Discrepancy(step, action, f"the world model itself rejects {action}: {predicted.message}")
