@@ -41,6 +41,7 @@ from climb_core.modules import (
 )
 from climb_core.pddl import Simulation
 from climb_core.planning import unsupported_requirements
+from climb_core.prior import LeftOut, left_out, merge_into, relevant_slice
 from climb_core.types import Discrepancy, Observation, Plan, Predicate, RunContext, Task, TaskResult, Trace, WorldModel
 
 
@@ -66,6 +67,10 @@ class _Episode:
     #: The world's last observation, and the trace of the rollout that solved the task.
     observation: Observation = attrs.Factory(Observation)
     trace: Trace | None = None
+    #: The stored model and the slice of it domain generation was shown, when the slice
+    #: left something out: what the task ends with is merged back into it (prior.merge_into).
+    stored: WorldModel | None = None
+    stored_slice: WorldModel | None = None
 
     @property
     def hook(self):
@@ -156,14 +161,23 @@ def _start(system, run: RunContext, task: Task, session: LLMSession) -> _Episode
     ctx = ModuleContext(system.suite.domain_description, tuple(system.skills.skills()), task.text, objects,
                         continuous=bool(state))
     store = _store(system, run)
-    prior = store.load() if store is not None and store.exists() else None
-    if prior is not None:
-        system.host.hook.model_updated(run=run, task=task, domain=prior.domain, predicates=prior.predicates, reason="loaded")
+    stored = store.load() if store is not None and store.exists() else None
+    prior, missing = stored, LeftOut()
+    if stored is not None:
+        system.host.hook.model_updated(run=run, task=task, domain=stored.domain, predicates=stored.predicates, reason="loaded")
+        if system.spec.climb.prior == "slice":
+            prior = relevant_slice(stored, task)
+            missing = left_out(stored, prior)
+            if missing:
+                system.host.hook.model_updated(run=run, task=task, domain=prior.domain, predicates=prior.predicates,
+                                               reason=f"sliced: left out {missing} (kept in the store)")
     continuous = bool(state)
-    gen = generate_domain_and_problem(session, ctx, state_text(state if continuous else None), prior=prior)
+    gen = generate_domain_and_problem(session, ctx, state_text(state if continuous else None), prior=prior,
+                                      left_out=str(missing) if missing else "")
     model = WorldModel(gen.domain, gen.predicates, prior.version if prior and prior.domain == gen.domain else 0,
                        prior.task if prior and prior.domain == gen.domain else "")
-    episode = _Episode(system, run, task, session, ctx, model, gen.problem, continuous, state, observation=observation)
+    episode = _Episode(system, run, task, session, ctx, model, gen.problem, continuous, state, observation=observation,
+                       stored=stored if missing else None, stored_slice=prior if missing else None)
     episode.set_model(model, "reused" if prior is not None and prior.domain == gen.domain else "generated")
     if continuous:
         _ground_missing(episode)
@@ -341,14 +355,22 @@ def _save(ep: _Episode) -> None:
         return
     from climb_core.traces import check_traces
 
+    model, note = ep.model, f"solved {ep.task.id}"
+    if ep.stored is not None and ep.stored_slice is not None:
+        # The task saw a slice of the stored model: keep the union, the left-out parts unchanged.
+        try:
+            model = merge_into(ep.stored, ep.stored_slice, ep.model)
+            note += f"; kept from version {ep.stored.version}: {left_out(ep.stored, ep.stored_slice)}"
+        except PDDLError as exc:
+            note += f"; the parts left out of the slice do not fit this model ({exc.message}) and are not kept"
     earlier = [t for t in store.traces() if t.task_id != ep.task.id]
-    broken = [v for v in check_traces(ep.model, earlier, ep.system.sandbox() if ep.continuous else None) if not v.ok]
+    broken = [v for v in check_traces(model, earlier, ep.system.sandbox() if ep.continuous else None) if not v.ok]
     if broken:
         why = "; ".join(str(v) for v in broken)
-        ep.hook.model_updated(run=ep.run, task=ep.task, domain=ep.model.domain, predicates=ep.model.predicates,
+        ep.hook.model_updated(run=ep.run, task=ep.task, domain=model.domain, predicates=model.predicates,
                               reason=f"not saved: it contradicts what earlier tasks showed ({why})")
         return
-    saved = store.save(ep.model, ep.task.id, note=f"solved {ep.task.id}")
+    saved = store.save(model, ep.task.id, note=note)
     if ep.trace is not None:
         store.save_trace(ep.trace)
     ep.model = saved

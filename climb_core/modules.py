@@ -316,8 +316,14 @@ MAX_FINDINGS_SHOWN = 20
 
 
 def generate_domain_and_problem(session: LLMSession, ctx: ModuleContext, state_description: str,
-                                prior: WorldModel | None = None) -> Generation:
-    """Domain & problem generation: a domain (or the stored one) and this task's problem."""
+                                prior: WorldModel | None = None, left_out: str = "") -> Generation:
+    """Domain & problem generation: a domain (or the stored one) and this task's problem.
+
+    :param prior: the stored model, or the slice of it relevant to the task
+        (:func:`climb_core.prior.relevant_slice`).
+    :param left_out: what the slice left out of the stored model, in words (the model
+        is told so that it knows those parts exist; they stay in the store).
+    """
     prior_text = ""
     if prior is not None:
         prior_text = (
@@ -325,6 +331,9 @@ def generate_domain_and_problem(session: LLMSession, ctx: ModuleContext, state_d
             "if it needs nothing more, repeat it unchanged.\n\n```pddl\n" + pddl_text(prior.domain) + "\n```\n\nIts predicates:\n"
             + predicates_text(prior.predicates, typed=False)
         )
+        if left_out:
+            prior_text += ("\n\nShown here is the part this task needs; left out (kept for other tasks): "
+                           + left_out + ". Write one back only if this task needs it.")
     prompt = render_message("domain_problem_generation", domain_description=ctx.domain_description,
                             skills=skills_text(ctx.skills), prior=prior_text, task=ctx.task_text,
                             objects=objects_text(ctx.objects), state=state_description, requirements=" ".join(ctx.requirements))

@@ -76,6 +76,10 @@ class ClimbSettings:
     #: rest of the plan no longer applies; otherwise execution goes on and, once the task
     #: is solved, the model learns from it (predicate update and repair, no new rollout).
     learn_from_surprises: bool = True
+    #: What domain generation is shown of the stored model: "slice" (what is relevant to
+    #: the task, :func:`climb_core.prior.relevant_slice`; the store keeps the union) or
+    #: "whole" (all of it).
+    prior: str = "slice"
 
 
 @attrs.frozen
@@ -314,6 +318,11 @@ def _climb_settings(node: Any, line: int | None, file: str) -> ClimbSettings:
                             path=path, line=kline, file=file,
                             hint="`jail` runs grounding functions in the OS jail; `process-only` gives up the jail's "
                                  "namespaces where it cannot be set up (see climb-cli doctor)")
+        if key == "prior" and values[key] not in _PRIOR_MODES:
+            raise SpecError(f"expected one of {', '.join(_PRIOR_MODES)}, got {value!r}{did_you_mean(str(value), _PRIOR_MODES)}",
+                            path=path, line=kline, file=file,
+                            hint="`slice` shows domain generation only the stored model's parts the task needs; "
+                                 "`whole` shows it all of the stored model")
         low = _CLIMB_MINIMUM.get(key)
         if low is not None and values[key] is not None and values[key] < low[0]:
             raise SpecError(f"expected {low[1]}, got {value!r}", path=path, line=kline, file=file)
@@ -323,6 +332,9 @@ def _climb_settings(node: Any, line: int | None, file: str) -> ClimbSettings:
 #: The isolation modes of ``climb.sandbox`` (climb_core.sandbox.jail.MODES; not imported
 #: here so that reading a spec stays cheap).
 _SANDBOX_MODES = ("jail", "process-only")
+
+#: What ``climb.prior`` takes (see :class:`ClimbSettings`).
+_PRIOR_MODES = ("slice", "whole")
 
 #: The least value each numeric loop setting takes, and how to say it.
 _CLIMB_MINIMUM = {

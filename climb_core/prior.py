@@ -1,0 +1,265 @@
+"""The stored world model as a library: the slice of it a task needs, and the union
+kept in the store.
+
+A world model learned over many tasks holds actions and predicates that a given task
+never uses (a line task does not need the pyramid's bridge). Shown all of it, the
+language model extends it rather than fitting it to the task. So domain generation is
+shown :func:`relevant_slice` of the stored model, and what the task's model becomes is
+merged back into the whole with :func:`merge_into`: the parts left out of the slice are
+kept unchanged, so that the store still holds everything learned before.
+
+Both functions are pure and deterministic: the same model and task give the same slice.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Iterable, Mapping
+
+import attrs
+
+from climb_core.checks import SExpr, _typed_list, read_sexpr
+from climb_core.errors import PDDLError
+from climb_core.types import Task, WorldModel, skill_key
+
+__all__ = ["LeftOut", "left_out", "merge_into", "relevant_slice"]
+
+#: The heads of PDDL expressions that are logic, not predicates.
+_CONNECTIVES = frozenset({"and", "or", "not", "imply", "forall", "exists", "when", "="})
+
+
+@attrs.frozen
+class _Action:
+    """One ``(:action ...)`` of a domain, with the predicates it reads and adds."""
+
+    name: str
+    expr: SExpr
+    #: Predicates in its precondition, added by its effect, and used anywhere in it.
+    pre: frozenset[str]
+    adds: frozenset[str]
+    uses: frozenset[str]
+
+
+@attrs.frozen
+class _Domain:
+    """A domain read into its sections: the sections that are neither predicates nor
+    actions (kept as they are), the predicate declarations by name, and the actions."""
+
+    name: SExpr
+    head: tuple[SExpr, ...]
+    predicates: dict[str, SExpr]
+    actions: tuple[_Action, ...]
+
+    def text(self, predicates: Iterable[str], actions: Iterable[_Action], head: Iterable[SExpr] | None = None,
+             declarations: Mapping[str, SExpr] | None = None) -> str:
+        """The domain with only these predicates and actions (in this order); a
+        predicate not declared here is declared as in ``declarations``."""
+        known = {**(declarations or {}), **self.predicates}
+        lines = [f"(define {_text(self.name)}"]
+        lines += [f"  {_text(s)}" for s in (self.head if head is None else head)]
+        lines.append("  (:predicates " + " ".join(_text(known[p]) for p in predicates) + ")")
+        lines += [f"  {_text(a.expr)}" for a in actions]
+        return "\n".join(lines) + ")\n"
+
+
+def _text(expr) -> str:
+    return "(" + " ".join(_text(e) for e in expr) + ")" if isinstance(expr, SExpr) else str(expr)
+
+
+def _mentioned(expr, out: set[str], positive: set[str] | None = None, negated: bool = False) -> None:
+    """Collect the predicate names in ``expr`` into ``out``; with ``positive``, also the
+    ones not under a ``not`` (an effect's adds)."""
+    if not isinstance(expr, SExpr) or not expr:
+        return
+    head = str(expr[0]).lower() if not isinstance(expr[0], SExpr) else ""
+    if head in _CONNECTIVES:
+        if head == "when" and len(expr) == 3:  # a condition read, then an effect
+            _mentioned(expr[1], out)
+            _mentioned(expr[2], out, positive, negated)
+            return
+        for e in expr[1:]:
+            _mentioned(e, out, positive, negated or head == "not")
+        return
+    if head and not head.startswith(("?", ":")):
+        out.add(head)
+        if positive is not None and not negated:
+            positive.add(head)
+        return
+    for e in expr:  # a variable list, a typed list: nothing to add, but look inside
+        _mentioned(e, out, positive, negated)
+
+
+def _read(domain: str) -> _Domain:
+    tree = read_sexpr(domain, "domain")
+    if len(tree) < 2 or str(tree[0]).lower() != "define":
+        raise PDDLError("domain: expected (define (domain NAME) ...)")
+    head, predicates, actions = [], {}, []
+    for section in tree[2:]:
+        if not isinstance(section, SExpr) or not section:
+            continue
+        kind = str(section[0]).lower()
+        if kind == ":predicates":
+            for p in section[1:]:
+                if isinstance(p, SExpr) and p:
+                    predicates[str(p[0]).lower()] = p
+        elif kind == ":action" and len(section) > 1:
+            fields = {str(section[i]).lower(): section[i + 1] for i in range(2, len(section) - 1, 2)}
+            pre, adds, uses = set(), set(), set()
+            _mentioned(fields.get(":precondition"), pre)
+            _mentioned(fields.get(":effect"), uses, adds)
+            actions.append(_Action(str(section[1]).lower(), section, frozenset(pre), frozenset(adds), frozenset(pre | uses)))
+        else:
+            head.append(section)
+    return _Domain(tree[1], tuple(head), predicates, tuple(actions))
+
+
+def _words(text: str) -> list[str]:
+    return re.findall(r"[a-z0-9]+", text.lower())
+
+
+def _named(name: str, words: list[str]) -> bool:
+    """Whether ``name`` (``on-two``, ``place_behind``) is spelled out in ``words`` as its
+    words in a row (``on two``, ``place behind``)."""
+    phrase = _words(name)
+    n = len(phrase)
+    return bool(phrase) and any(words[i:i + n] == phrase for i in range(len(words) - n + 1))
+
+
+def _goal_predicates(task: Task) -> set[str]:
+    """The relations a world states the task's goal in (``task.goal["relations"]``, the
+    goal the text says in words), as :func:`skill_key` spellings."""
+    relations = task.goal.get("relations") if isinstance(task.goal, Mapping) else None
+    out = set()
+    for rel in relations or ():
+        if isinstance(rel, (list, tuple)) and rel and isinstance(rel[0], str):
+            out.add(skill_key(rel[0]))
+    return out
+
+
+def relevant_slice(model: WorldModel, task: Task) -> WorldModel:
+    """The part of the stored ``model`` that ``task`` needs: what domain generation is shown.
+
+    The rule, deterministic and erring on the side of keeping:
+
+    1. *Named* predicates: those the task's text spells out (``right-of`` in "b2 directly
+       right of b1": the name's words in a row, whatever its ``-``/``_`` spelling) or the
+       task's goal relations name (``task.goal["relations"]``, where a world gives them).
+       Named actions: those the text spells out. Descriptions are not matched: their
+       words ("block", "table") name nearly every task.
+    2. Every *basic* action is kept: one whose effects add only predicates that some
+       action's precondition reads (pickup, putdown, stack, unstack: what the others
+       need to reach their preconditions). An action that adds a predicate no
+       precondition reads (``on-two``, ``behind``: a relation that is only ever a goal)
+       is *specialised*: it is kept when it is named or such a predicate of it is named
+       (a named ``ontable`` keeps no placement: the basic actions reach it).
+    3. Backward closure: a left-out action that adds a predicate a kept action's
+       precondition reads (or a named one) and no kept action adds is kept too, until
+       nothing changes.
+    4. The predicates kept are the named ones and every one a kept action uses.
+
+    A domain that does not read, or a slice that would leave nothing out, gives
+    ``model`` itself. The slice keeps the model's version and task, and each kept
+    predicate's grounding function.
+    """
+    try:
+        domain = _read(model.domain)
+    except PDDLError:
+        return model
+    if not domain.actions:
+        return model
+    words = _words(task.text)
+    goal = _goal_predicates(task)
+    named = {p for p in domain.predicates if _named(p, words) or skill_key(p) in goal}
+    read_somewhere = set().union(*(a.pre for a in domain.actions))
+    kept = {a.name for a in domain.actions
+            if a.adds <= read_somewhere or _named(a.name, words) or (a.adds - read_somewhere) & named}
+    while True:
+        chosen = [a for a in domain.actions if a.name in kept]
+        needed = named | set().union(*(a.pre for a in chosen))
+        unmet = needed - set().union(*(a.adds for a in chosen))
+        more = {a.name for a in domain.actions if a.name not in kept and a.adds & unmet}
+        if not more:
+            break
+        kept |= more
+    chosen = [a for a in domain.actions if a.name in kept]
+    used = named | set().union(*(a.uses for a in chosen))
+    predicates = [p for p in domain.predicates if p in used]
+    if len(chosen) == len(domain.actions) and len(predicates) == len(domain.predicates):
+        return model
+    return attrs.evolve(model, domain=domain.text(predicates, chosen),
+                        predicates=tuple(p for p in model.predicates if p.name.lower() in used))
+
+
+@attrs.frozen
+class LeftOut:
+    """What a slice left out of the whole model: action and predicate names."""
+
+    actions: tuple[str, ...] = ()
+    predicates: tuple[str, ...] = ()
+
+    def __bool__(self) -> bool:
+        return bool(self.actions or self.predicates)
+
+    def __str__(self) -> str:
+        parts = []
+        if self.actions:
+            parts.append("actions " + ", ".join(self.actions))
+        if self.predicates:
+            parts.append("predicates " + ", ".join(self.predicates))
+        return "; ".join(parts) or "nothing"
+
+
+def left_out(whole: WorldModel, part: WorldModel) -> LeftOut:
+    """The actions and predicates of ``whole`` that ``part`` (a slice of it) does not have."""
+    if part.domain == whole.domain:
+        return LeftOut()
+    try:
+        w, p = _read(whole.domain), _read(part.domain)
+    except PDDLError:
+        return LeftOut()
+    have = {a.name for a in p.actions}
+    return LeftOut(tuple(a.name for a in w.actions if a.name not in have),
+                   tuple(n for n in w.predicates if n not in p.predicates))
+
+
+def merge_into(whole: WorldModel, part: WorldModel, written: WorldModel) -> WorldModel:
+    """The union kept in the store: ``written`` (the model the task ended with, grown
+    from the slice ``part`` of ``whole``) with what the slice left out of ``whole``.
+
+    The actions and predicates ``written`` has are its own (changed or added ones
+    replace or extend the stored ones; the slice's parts it removed stay removed). The
+    actions the slice left out come back unchanged, with the predicate declarations,
+    grounding functions and types they need, and the left-out predicates too. The
+    result has ``written``'s version and task (the store numbers it when saved).
+
+    :raises PDDLError: the union is not a domain that parses (say ``written`` changed
+        the arity of a predicate a left-out action uses); the caller keeps ``written``.
+    """
+    missing = left_out(whole, part)
+    if not missing:
+        return written
+    from climb_core.pddl import check_domain
+
+    w, n = _read(whole.domain), _read(written.domain)
+    have_actions = {a.name for a in n.actions}
+    back = [a for a in w.actions if a.name in missing.actions and a.name not in have_actions]
+    wanted = set(missing.predicates).union(*(a.uses for a in back))
+    back_predicates = [p for p in w.predicates if p in wanted and p not in n.predicates]
+    head = list(n.head)
+    old_types = next((s for s in w.head if str(s[0]).lower() == ":types"), None)
+    if old_types is not None:
+        at = next((i for i, s in enumerate(head) if str(s[0]).lower() == ":types"), None)
+        new_types = head[at] if at is not None else SExpr([":types"])
+        known = {str(t).lower() for t in new_types[1:] if str(t) != "-" and not isinstance(t, SExpr)}
+        extra = [(name, parent) for name, parent in _typed_list(old_types[1:]) if name.lower() not in known]
+        if extra:
+            merged = SExpr(list(new_types) + [tok for name, parent in extra for tok in (name, "-", parent)])
+            if at is None:
+                head.append(merged)
+            else:
+                head[at] = merged
+    domain = n.text([*n.predicates, *back_predicates], [*n.actions, *back], head, w.predicates)
+    check_domain(domain)
+    by_name = {p.name.lower(): p for p in whole.predicates}
+    added = tuple(by_name[p] for p in back_predicates if p in by_name)
+    return attrs.evolve(written, domain=domain, predicates=(*written.predicates, *added))

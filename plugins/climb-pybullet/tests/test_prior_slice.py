@@ -1,0 +1,192 @@
+"""A stored model's task-relevant slice on the BlocksWorld++ curriculum in PyBullet.
+
+The store holds a model learned on a pyramid task: the basic manipulation (a block is
+picked up only while it stands alone, so that no plan moves a block a relation was made
+to), ``place_behind`` and the pyramid-only ``stack_on_two`` with its ``(on-two ?x ?a ?b)``, every predicate with
+a grounding function. The curriculum's Line NS task is then run: domain generation is
+shown only the slice the line needs (told that the rest is kept), the Panda builds the
+line, and the store's new version is the union: the line's model with the pyramid's
+action and predicate back, unchanged, so that a later pyramid task still finds them.
+
+The store's model and the model's reply are fixtures written for this test (scripted,
+not a model's output); the planner, the sandbox, the simulation and the store are real.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from climb_core import compose
+from climb_core.modules import domain_predicates
+from climb_core.store import ModelStore
+from climb_core.types import WorldModel
+
+PYRAMID_MODEL = """
+(define (domain tabletop)
+  (:requirements :strips :typing)
+  (:types block)
+  (:predicates (on ?x - block ?y - block) (ontable ?x - block) (clear ?x - block) (holding ?x - block) (handempty)
+               (behind ?x - block ?r - block) (alone ?x - block)
+               (on-two ?x - block ?a - block ?b - block))
+  (:action pickup
+    :parameters (?ob - block)
+    :precondition (and (clear ?ob) (ontable ?ob) (handempty) (alone ?ob))
+    :effect (and (holding ?ob) (not (ontable ?ob)) (not (clear ?ob)) (not (handempty)) (not (alone ?ob))))
+  (:action putdown
+    :parameters (?ob - block)
+    :precondition (holding ?ob)
+    :effect (and (ontable ?ob) (clear ?ob) (handempty) (not (holding ?ob))))
+  (:action stack
+    :parameters (?ob - block ?underob - block)
+    :precondition (and (holding ?ob) (clear ?underob))
+    :effect (and (on ?ob ?underob) (clear ?ob) (handempty) (not (holding ?ob)) (not (clear ?underob)) (not (alone ?underob))))
+  (:action unstack
+    :parameters (?ob - block ?underob - block)
+    :precondition (and (on ?ob ?underob) (clear ?ob) (handempty))
+    :effect (and (holding ?ob) (clear ?underob) (not (on ?ob ?underob)) (not (clear ?ob)) (not (handempty))))
+  (:action place_behind
+    :parameters (?ob - block ?ref - block)
+    :precondition (and (holding ?ob) (ontable ?ref))
+    :effect (and (behind ?ob ?ref) (ontable ?ob) (clear ?ob) (handempty) (not (holding ?ob)) (not (alone ?ref))))
+  (:action stack_on_two
+    :parameters (?ob - block ?a - block ?b - block)
+    :precondition (and (holding ?ob) (clear ?a) (clear ?b))
+    :effect (and (on-two ?ob ?a ?b) (clear ?ob) (handempty) (not (holding ?ob)) (not (clear ?a)) (not (clear ?b))
+                 (not (alone ?a)) (not (alone ?b)))))
+"""
+
+#: The line's model as the scripted reply writes it: the slice it was shown, repeated.
+LINE_MODEL = (PYRAMID_MODEL.replace(" (on-two ?x - block ?a - block ?b - block)", "")
+              .split("  (:action stack_on_two")[0].rstrip() + ")\n")
+
+GROUNDING = {
+    "on": '''def on(state, x, y):
+    import math
+    if x == y or state["gripper"]["holding"] in (x, y):
+        return False
+    px, py = state[x]["position"], state[y]["position"]
+    return math.hypot(px[0] - py[0], px[1] - py[1]) < 0.015 and abs(px[2] - py[2] - 0.05) < 0.01
+''',
+    "ontable": '''def ontable(state, x):
+    return state["gripper"]["holding"] != x and abs(state[x]["position"][2] - 0.025) < 0.01
+''',
+    "clear": '''def clear(state, x):
+    import math
+    if state["gripper"]["holding"] == x:
+        return False
+    px = state[x]["position"]
+    for name, obj in state.items():
+        if name == x or not isinstance(obj, dict) or "position" not in obj or state["gripper"]["holding"] == name:
+            continue
+        p = obj["position"]
+        if 0.04 <= p[2] - px[2] <= 0.06 and math.hypot(p[0] - px[0], p[1] - px[1]) < 0.045:
+            return False
+    return True
+''',
+    "holding": '''def holding(state, x):
+    return state["gripper"]["holding"] == x
+''',
+    "handempty": '''def handempty(state):
+    return state["gripper"]["holding"] is None
+''',
+    "behind": '''def behind(state, x, r):
+    if x == r or state["gripper"]["holding"] in (x, r):
+        return False
+    px, pr = state[x]["position"], state[r]["position"]
+    return abs(px[0] - pr[0] - 0.07) < 0.015 and abs(px[1] - pr[1]) < 0.015 and abs(px[2] - pr[2]) < 0.01
+''',
+    "alone": '''def alone(state, x):
+    import math
+    held = state["gripper"]["holding"]
+    if held == x or abs(state[x]["position"][2] - 0.025) > 0.01:
+        return False
+    px = state[x]["position"]
+    for name, obj in state.items():
+        if name in (x, held) or not isinstance(obj, dict) or "position" not in obj:
+            continue
+        if math.hypot(obj["position"][0] - px[0], obj["position"][1] - px[1]) < 0.09:
+            return False
+    return True
+''',
+    "on-two": '''def on_two(state, x, a, b):
+    import math
+    if len({x, a, b}) < 3 or state["gripper"]["holding"] in (x, a, b):
+        return False
+    px, pa, pb = state[x]["position"], state[a]["position"], state[b]["position"]
+    mx, my = (pa[0] + pb[0]) / 2, (pa[1] + pb[1]) / 2
+    return math.hypot(px[0] - mx, px[1] - my) < 0.015 and abs(px[2] - max(pa[2], pb[2]) - 0.05) < 0.01
+''',
+}
+
+PROBLEM = """
+(define (problem line-ns) (:domain tabletop)
+  (:objects b1 b2 b3 b4 - block)
+  (:init (handempty))
+  (:goal (and (ontable b1) (behind b2 b1) (behind b3 b2) (behind b4 b3))))
+"""
+
+
+def fence(lang: str, body: str) -> str:
+    return f"```{lang}\n{body.strip()}\n```"
+
+
+def stored_model() -> WorldModel:
+    import attrs
+
+    return WorldModel(PYRAMID_MODEL, tuple(attrs.evolve(p, grounding=GROUNDING[p.name])
+                                           for p in domain_predicates(PYRAMID_MODEL)))
+
+
+def run_line(tmp_path, **climb):
+    store = ModelStore(tmp_path / "store")
+    store.save(stored_model(), "pyramid-3", note="a pyramid's model, written for this test")
+    system = compose({
+        "name": "prior-slice",
+        "suite": "blocksworld-pp",
+        "environment": {"backend": "pybullet"},
+        "skills": "panda",
+        "perception": "ground-truth",
+        "planner": {"backend": "fast-downward", "timeout_s": 30},
+        "llm": {"backend": "replay", "mode": "scripted",
+                "replies": ["The stored model does it.\n" + fence("pddl", LINE_MODEL) + "\n" + fence("pddl", PROBLEM)]},
+        "method": "climb",
+        "tasks": ["line-ns"],
+        "climb": {"store": str(tmp_path / "store"), "max_rollouts": 1, **climb},
+    })
+    try:
+        result = system.run(run_dir=str(tmp_path / "run"))
+    finally:
+        system.close()
+    log = [json.loads(line) for line in (tmp_path / "run" / "run.jsonl").read_text().splitlines()]
+    return result.results[0], log, store
+
+
+def test_a_line_task_sees_no_pyramid_action_and_the_store_keeps_it(tmp_path):
+    task, log, store = run_line(tmp_path)
+    assert task.success and task.rollouts == 1 and task.llm_calls == 1, task.reason
+    (prompt,) = [e["request"]["messages"][-1]["content"] for e in log
+                 if e["event"] == "llm_called" and e["module"] == "domain_problem_generation"]
+    prior = prompt.split("## A world model learned on earlier tasks")[1]
+    shown = prior.split("```pddl")[1].split("```")[0]
+    assert "place_behind" in shown and "stack_on_two" not in shown and "on-two" not in shown
+    assert "(:action stack_on_two" not in prompt
+    assert "left out (kept for other tasks): actions stack_on_two; predicates on-two" in prior
+    # The store's new version is the union: the pyramid's action and predicate, unchanged.
+    saved = store.load()
+    assert saved.version == 2 and saved.task == "line-ns"
+    assert "(:action stack_on_two" in saved.domain and "(on-two ?x - block ?a - block ?b - block)" in saved.domain
+    assert saved.predicate("on-two").grounding == GROUNDING["on-two"]
+    assert "kept from version 1: actions stack_on_two; predicates on-two" in store.versions()[-1].note
+    # ... and it explains the line the Panda built.
+    proc = subprocess.run([sys.executable, "-c", "from climb_core.cli import main; main()", "model", "check",
+                           str(tmp_path / "store")], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and "1 of 1 traces explained" in proc.stdout, proc.stdout + proc.stderr
+
+
+def test_with_the_whole_prior_the_line_task_sees_the_pyramid_action(tmp_path):
+    task, log, store = run_line(tmp_path, prior="whole")
+    (prompt,) = [e["request"]["messages"][-1]["content"] for e in log
+                 if e["event"] == "llm_called" and e["module"] == "domain_problem_generation"]
+    assert "(:action stack_on_two" in prompt and "left out" not in prompt

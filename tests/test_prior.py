@@ -1,0 +1,103 @@
+"""The task-relevant slice of a stored world model and the union the store keeps
+(climb_core.prior), on the BlocksWorld++ reference domain and the curriculum's tasks.
+
+No model is involved: both functions are pure; the domains are parsed by unified-planning.
+"""
+
+from __future__ import annotations
+
+import attrs
+import pytest
+
+from climb_core.errors import PDDLError
+from climb_core.modules import domain_predicates
+from climb_core.pddl import check_domain
+from climb_core.prior import left_out, merge_into, relevant_slice
+from climb_core.spec import ClimbSettings
+from climb_core.types import Task, WorldModel
+from climb_tabletop import reference
+from climb_tabletop.suite import BlocksworldPPSuite
+
+#: The pyramid-only parts of the reference domain.
+PYRAMID_ONLY = ("stack_on_two", "on-two")
+
+
+@pytest.fixture(scope="module")
+def stored():
+    preds = tuple(attrs.evolve(p, grounding=f"def {p.name.replace('-', '_')}(state, *args):\n    return False\n")
+                  for p in domain_predicates(reference.DOMAIN))
+    return WorldModel(reference.DOMAIN, preds, version=7, task="pyramid-10")
+
+
+@pytest.fixture(scope="module")
+def tasks():
+    return {t.id: t for t in BlocksworldPPSuite().tasks()}
+
+
+def actions(domain):
+    return {line.split()[1] for line in domain.replace("(:action", "\n(:action").splitlines() if line.startswith("(:action")}
+
+
+def test_a_line_task_gets_the_basic_actions_and_its_own_placement(stored, tasks):
+    part = relevant_slice(stored, tasks["line-ns"])
+    check_domain(part.domain)
+    assert actions(part.domain) == {"pickup", "putdown", "stack", "unstack", "place_behind"}
+    assert "stack_on_two" in left_out(stored, part).actions and "on-two" in left_out(stored, part).predicates
+    assert all(name not in part.domain for name in PYRAMID_ONLY)
+    assert {p.name for p in part.predicates} == {"on", "ontable", "clear", "holding", "handempty", "behind", "movable"}
+    # Kept predicates keep their grounding functions; the model keeps its version.
+    assert all(p.grounding for p in part.predicates) and part.version == 7 and part.task == "pyramid-10"
+
+
+def test_a_pyramid_task_keeps_the_bridge_and_the_row(stored, tasks):
+    part = relevant_slice(stored, tasks["pyramid-6"])
+    assert {"stack_on_two", "place_to_right_of"} <= actions(part.domain)
+    assert "place_behind" not in actions(part.domain)
+
+
+def test_a_task_that_names_an_action_keeps_it(stored):
+    task = Task("x", "Use place between to put b3 between b1 and b2.")
+    assert "place_between" in actions(relevant_slice(stored, task).domain)
+
+
+def test_the_slice_is_deterministic_and_the_whole_model_when_nothing_is_left_out(stored, tasks):
+    assert relevant_slice(stored, tasks["square"]) == relevant_slice(stored, tasks["square"])
+    lean = WorldModel(relevant_slice(stored, tasks["line-ns"]).domain)
+    assert relevant_slice(lean, tasks["line-ns"]) is lean
+    assert relevant_slice(WorldModel("(define (domain broken"), tasks["line-ns"]).domain == "(define (domain broken"
+
+
+def test_the_union_keeps_the_left_out_parts_and_the_tasks_changes(stored, tasks):
+    part = relevant_slice(stored, tasks["line-ns"])
+    # The task's model changes place_behind and adds a predicate.
+    written_domain = part.domain.replace("(:predicates", "(:predicates (near ?a - block ?b - block)").replace(
+        "(behind ?ob ?ref) (ontable ?ob)", "(behind ?ob ?ref) (near ?ob ?ref) (ontable ?ob)")
+    near = attrs.evolve(stored.predicates[0], name="near", description="a and b stand side by side")
+    written = WorldModel(written_domain, (*part.predicates, near))
+    union = merge_into(stored, part, written)
+    check_domain(union.domain)
+    assert actions(union.domain) == actions(stored.domain)
+    assert "(near ?ob ?ref)" in union.domain  # the task's change is kept
+    assert {p.name for p in union.predicates} == {p.name for p in stored.predicates} | {"near"}
+    on_two = next(p for p in union.predicates if p.name == "on-two")
+    assert on_two == next(p for p in stored.predicates if p.name == "on-two")  # unchanged, grounding and all
+    assert not left_out(stored, union)
+
+
+def test_the_union_of_an_unsliced_model_is_the_written_one(stored, tasks):
+    written = WorldModel(reference.DOMAIN.replace("(handempty) (movable ?ob)", "(handempty)"))
+    assert merge_into(stored, stored, written) is written
+
+
+def test_a_union_that_does_not_parse_is_an_error(stored, tasks):
+    part = relevant_slice(stored, tasks["line-ns"])
+    # The task's model gives clear a second argument: the left-out stack_on_two uses it with one.
+    written = WorldModel(part.domain.replace("(clear ?x - block)", "(clear ?x - block ?y - block)")
+                         .replace("(clear ?ob)", "(clear ?ob ?ob)").replace("(clear ?underob)", "(clear ?underob ?underob)"))
+    check_domain(written.domain)
+    with pytest.raises(PDDLError):
+        merge_into(stored, part, written)
+
+
+def test_prior_defaults_to_slice():
+    assert ClimbSettings().prior == "slice"
