@@ -208,7 +208,8 @@ def model_updated(run: "RunContext", task: "Task", domain: str, predicates: Any,
     :param task: the task.
     :param domain: the new domain PDDL.
     :param predicates: the model's predicates (a sequence of ``climb_core`` predicate values).
-    :param reason: why: ``"loaded"`` (from the store), ``"generated"``, ``"reused"`` (the stored
+    :param reason: why: ``"loaded"`` (from the store), ``"sliced: left out ..."`` (the part of
+        the stored model relevant to the task, shown to domain generation), ``"generated"``, ``"reused"`` (the stored
         domain kept unchanged), ``"grounded"`` (grounding functions added), ``"repaired"``,
         ``"saved"`` (written to the store), ``"not saved: ..."`` (the model solved the task but
         contradicts the kept trace of an earlier one, so the stored version stays current).

@@ -41,7 +41,7 @@ from climb_core.modules import (
 )
 from climb_core.pddl import Simulation
 from climb_core.planning import unsupported_requirements
-from climb_core.prior import LeftOut, left_out, merge_into, relevant_slice
+from climb_core.prior import CONFIRMED, LeftOut, left_out, merge_into, relevant_slice
 from climb_core.types import Discrepancy, Observation, Plan, Predicate, RunContext, Task, TaskResult, Trace, WorldModel
 
 
@@ -71,6 +71,41 @@ class _Episode:
     #: left something out: what the task ends with is merged back into it (prior.merge_into).
     stored: WorldModel | None = None
     stored_slice: WorldModel | None = None
+    #: Per predicate: the grounding function being counted and how often it was
+    #: confirmed (from the store, then this task's steps); the predicates whose function
+    #: disagreed with the model in this task.
+    confirmations: dict = attrs.Factory(dict)
+    failed: set = attrs.Factory(set)
+
+    def confirm(self, names, wrong=(), errors=()) -> None:
+        """Count an executed step: the grounding functions of ``names`` agreed with the
+        model's prediction, those of ``wrong`` did not, those of ``errors`` raised.
+
+        A disagreement is put on the function (it has failed in this task, and its count
+        starts again) unless the function is verified (:data:`~climb_core.prior.CONFIRMED`
+        confirmations): then the domain is taken to be wrong, and the count stays. An
+        error is always the function's failure."""
+        by_name = {p.name: p.grounding for p in self.model.predicates if p.grounding}
+        for name in set(names) | set(wrong) | set(errors):
+            source = by_name.get(name)
+            if source is None:
+                continue
+            was, count = self.confirmations.get(name, (None, 0))
+            count = count if was == source else 0
+            if name in errors or (name in wrong and count < CONFIRMED):
+                self.confirmations[name] = (source, 0)
+                self.failed.add(name)
+            elif name not in wrong:
+                self.confirmations[name] = (source, count + 1)
+
+    def confirmed_counts(self, model: WorldModel) -> dict[str, int]:
+        """``model``'s confirmation counts: each grounding function's, if it is the one counted."""
+        out = {}
+        for p in model.predicates:
+            was, count = self.confirmations.get(p.name, (None, 0))
+            if p.grounding and was == p.grounding and count:
+                out[p.name] = count
+        return out
 
     @property
     def hook(self):
@@ -178,6 +213,9 @@ def _start(system, run: RunContext, task: Task, session: LLMSession) -> _Episode
                        prior.task if prior and prior.domain == gen.domain else "")
     episode = _Episode(system, run, task, session, ctx, model, gen.problem, continuous, state, observation=observation,
                        stored=stored if missing else None, stored_slice=prior if missing else None)
+    if stored is not None:  # the counts go on from the store's, for unchanged functions
+        episode.confirmations = {p.name: (p.grounding, stored.confirmations.get(p.name, 0))
+                                 for p in stored.predicates if p.grounding}
     episode.set_model(model, "reused" if prior is not None and prior.domain == gen.domain else "generated")
     if continuous:
         _ground_missing(episode)
@@ -281,10 +319,13 @@ class StepCheck:
             return None
         perceived, errors = self.grounder.atoms(ep.model.domain, ep.problem, ep.model.predicates, state)
         if errors:
+            ep.confirm((), (), errors)
             return Discrepancy(step, action, "grounding functions failed on the perceived state: "
                                + "; ".join(f"{n}: {m}" for n, m in errors.items()))
         wanted = {a for a in expected.atoms() if atom_predicate(a) in self.grounded}
         miss, extra = tuple(sorted(wanted - perceived)), tuple(sorted(perceived - wanted))
+        wrong = {atom_predicate(a) for a in (*miss, *extra)}
+        ep.confirm(self.grounded - wrong, wrong)
         if miss or extra:
             parts = []
             if miss:
@@ -370,6 +411,7 @@ def _save(ep: _Episode) -> None:
         ep.hook.model_updated(run=ep.run, task=ep.task, domain=model.domain, predicates=model.predicates,
                               reason=f"not saved: it contradicts what earlier tasks showed ({why})")
         return
+    model = attrs.evolve(model, confirmations=ep.confirmed_counts(model))
     saved = store.save(model, ep.task.id, note=note)
     if ep.trace is not None:
         store.save_trace(ep.trace)
@@ -399,7 +441,7 @@ def _repair(ep: _Episode, failure: str) -> None:
         update = update_predicates(ep.session, ep.ctx, ep.model, ep.problem, ep.last_plan, failure, before_text, after_text)
         new_predicates = update.predicates
         if ep.continuous and new_predicates:
-            new_predicates = _ground(ep, new_predicates)
+            new_predicates = _ground_unverified(ep, new_predicates)
     gen: Generation = repair_plan(ep.session, ep.ctx, ep.model, ep.problem, failure, new_predicates, current)
     ep.problem = gen.problem
     ep.set_model(WorldModel(gen.domain, gen.predicates), "repaired")
@@ -419,6 +461,21 @@ def _ground(ep: _Episode, predicates: tuple[Predicate, ...]) -> tuple[Predicate,
 
     sources = ground_predicates(ep.session, ep.ctx, predicates, [p for p in ep.model.predicates if p.grounding], ep.state, test)
     return tuple(attrs.evolve(p, grounding=sources[p.name]) for p in predicates)
+
+
+def _ground_unverified(ep: _Episode, predicates: tuple[Predicate, ...]) -> tuple[Predicate, ...]:
+    """``predicates`` with grounding functions: a predicate the model already has, with
+    the same parameter types and a function confirmed :data:`~climb_core.prior.CONFIRMED`
+    times that did not fail in this task, keeps its function (and its description); the
+    model is asked only for the others, new or failed."""
+    counts = ep.confirmed_counts(ep.model)
+    verified = {p.name: p for p in ep.model.predicates if counts.get(p.name, 0) >= CONFIRMED and p.name not in ep.failed}
+    kept = {p.name: verified[p.name] for p in predicates if p.name in verified
+            and [a.type for a in p.parameters] == [a.type for a in verified[p.name].parameters]}
+    todo = tuple(p for p in predicates if p.name not in kept)
+    grounded = {p.name: p for p in _ground(ep, todo)} if todo else {}
+    return tuple(grounded.get(p.name) or attrs.evolve(p, description=kept[p.name].description, grounding=kept[p.name].grounding)
+                 for p in predicates)
 
 
 def _ground_missing(ep: _Episode) -> None:

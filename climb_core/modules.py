@@ -34,6 +34,7 @@ import attrs
 from climb_core.checks import check_pddl
 from climb_core.llm import LLMSession
 from climb_core.pddl import requirements
+from climb_core.prior import confirmed
 from climb_core.prompt_state import state_json
 from climb_core.replies import ReplyError, find_json, find_pddl, find_plan, python_functions, require_pddl
 from climb_core.types import Message, Plan, Predicate, Skill, SkillParameter, TaskObject, WorldModel, skill_key
@@ -260,16 +261,27 @@ def domain_predicates(domain: str) -> tuple[Predicate, ...]:
     return tuple(out)
 
 
-def merge_predicates(domain: str, described: Iterable[Predicate], previous: Iterable[Predicate] = ()) -> tuple[Predicate, ...]:
+def merge_predicates(domain: str, described: Iterable[Predicate], previous: Iterable[Predicate] = (),
+                     verified: Iterable[str] = ()) -> tuple[Predicate, ...]:
     """The domain's own predicates, each with the best description and grounding known:
     from the reply first, then from the previous model (a grounding is kept only while
-    the predicate's arity is unchanged)."""
+    the predicate's arity is unchanged and the reply does not describe it anew).
+
+    :param verified: predicates whose previous grounding function was confirmed in
+        execution (:func:`climb_core.prior.confirmed`): kept, with its description, while
+        the predicate's parameter types are unchanged, whatever the reply says of it.
+    """
     by_reply = {p.name: p for p in described}
     by_prev = {p.name: p for p in previous}
+    verified = frozenset(verified)
     out = []
     for p in domain_predicates(domain):
-        desc = by_reply.get(p.name) or by_prev.get(p.name)
         prev = by_prev.get(p.name)
+        if (prev is not None and prev.grounding and p.name in verified
+                and [a.type for a in prev.parameters] == [a.type for a in p.parameters]):
+            out.append(attrs.evolve(p, description=prev.description, grounding=prev.grounding))
+            continue
+        desc = by_reply.get(p.name) or prev
         grounding = prev.grounding if prev is not None and prev.arity == p.arity and not _modified(by_reply.get(p.name), prev) else None
         out.append(attrs.evolve(p, description=desc.description if desc else "", grounding=grounding))
     return tuple(out)
@@ -349,7 +361,8 @@ def generate_domain_and_problem(session: LLMSession, ctx: ModuleContext, state_d
         problem = require_pddl(reply, "problem")
         _check_generation(ctx, domain, problem)
         described = parse_predicates(reply)
-        return Generation(domain, problem, merge_predicates(domain, described, prior.predicates if prior else ()))
+        return Generation(domain, problem, merge_predicates(domain, described, prior.predicates if prior else (),
+                                                            confirmed(prior) if prior else ()))
 
     return session.ask("domain_problem_generation", [prompt], parse,
                        "the domain and the problem in two ```pddl blocks and the predicates in a ```json block")

@@ -22,7 +22,11 @@ from climb_core.checks import SExpr, _typed_list, read_sexpr
 from climb_core.errors import PDDLError
 from climb_core.types import Task, WorldModel, skill_key
 
-__all__ = ["LeftOut", "left_out", "merge_into", "relevant_slice"]
+__all__ = ["CONFIRMED", "LeftOut", "confirmed", "left_out", "merge_into", "relevant_slice"]
+
+#: How many confirmations make a grounding function verified: it is kept as it is, and
+#: the model is not asked to write it again, while its predicate's parameters stay the same.
+CONFIRMED = 3
 
 #: The heads of PDDL expressions that are logic, not predicates.
 _CONNECTIVES = frozenset({"and", "or", "not", "imply", "forall", "exists", "when", "="})
@@ -188,6 +192,12 @@ def relevant_slice(model: WorldModel, task: Task) -> WorldModel:
         return model
     return attrs.evolve(model, domain=domain.text(predicates, chosen),
                         predicates=tuple(p for p in model.predicates if p.name.lower() in used))
+
+
+def confirmed(model: WorldModel) -> frozenset[str]:
+    """The predicates of ``model`` whose grounding function is verified: confirmed in
+    execution at least :data:`CONFIRMED` times (``model.confirmations``)."""
+    return frozenset(p.name for p in model.predicates if p.grounding and model.confirmations.get(p.name, 0) >= CONFIRMED)
 
 
 @attrs.frozen

@@ -456,12 +456,15 @@ class Predicate:
 class WorldModel:
     """What CLIMB learns and keeps: the domain PDDL and its predicates with their
     grounding functions. ``version`` and ``task`` say which store version and task
-    produced it (0 and "" before it is saved)."""
+    produced it (0 and "" before it is saved). ``confirmations`` counts, per predicate,
+    the executed actions after which its grounding function agreed with the model's
+    prediction (since that function was written; kept in the store's version metadata)."""
 
     domain: str
     predicates: tuple[Predicate, ...] = attrs.field(default=(), converter=_tuple)
     version: int = 0
     task: str = ""
+    confirmations: Mapping[str, int] = attrs.field(factory=dict, converter=_frozen_mapping, hash=False)
 
     def predicate(self, name: str) -> Predicate | None:
         """The predicate called ``name``, or ``None``."""

@@ -390,3 +390,68 @@ def test_with_learning_from_surprises_off_a_surprise_stops_the_rollout(tmp_path,
     result, _ = run_table(tmp_path, tabletop, SURPRISE_REPLIES, learn_from_surprises=False)
     task = result.results[0]
     assert task.success and task.rollouts == 2, task.reason  # the old way: a rollout spent on an empty plan
+
+
+# --------------------------------------------------------------------------- verified grounding
+
+
+def seed_store(tmp_path, confirmations):
+    """A store whose model is the tabletop domain with grounding functions, each
+    confirmed ``confirmations`` times (a fixture, as if earlier tasks had run)."""
+    from climb_core.modules import domain_predicates
+    from climb_core.types import WorldModel
+
+    preds = tuple(attrs.evolve(p, grounding=GROUNDING[p.name], description=f"{p.name}, as grounded before")
+                  for p in domain_predicates(TABLE_DOMAIN))
+    ModelStore(tmp_path / "store").save(WorldModel(TABLE_DOMAIN, preds, confirmations={p.name: confirmations for p in preds}),
+                                        "earlier", note="a fixture")
+
+
+#: The update invents (free ?x) and also asks to change on, whose function agreed before.
+CHANGE_ON = ("Lifting b2 dropped b3: b2 had something on it. A new predicate says so.\n"
+             + fence("json", json.dumps([
+                 {"name": "free", "parameters": [{"name": "x", "type": "block"}], "description": "no block stands on x", "change": "add"},
+                 {"name": "on", "parameters": [{"name": "x", "type": "block"}, {"name": "y", "type": "block"}],
+                  "description": "x stands on y, touching it", "change": "modify"}])))
+
+
+def test_a_verified_grounding_function_is_kept_and_only_new_predicates_are_grounded(tmp_path, tabletop):
+    seed_store(tmp_path, 5)
+    replies = ["The stored model.\n" + fence("pddl", TABLE_DOMAIN) + "\n" + fence("pddl", T01), CHANGE_ON,
+               grounding_reply(["free"]), "Pick up only free blocks.\n" + fence("pddl", FREE_DOMAIN) + "\n" + fence("pddl", T01)]
+    result, log = run_table(tmp_path, tabletop, replies)
+    task = result.results[0]
+    assert task.success and task.rollouts == 2 and task.llm_calls == 4, task.reason
+    (grounding,) = prompts(log, "predicate_grounding")
+    wanted = grounding.split("def ")[-1]  # after the existing functions: the predicates asked for
+    assert "- (free ?x - block)" in grounding and "- (on ?x" not in wanted
+    store = ModelStore(tmp_path / "store")
+    saved = store.load()
+    assert saved.predicate("on").grounding == GROUNDING["on"]  # kept as it was, with its description
+    assert saved.predicate("on").description == "on, as grounded before"
+    # The counts went on from the store's; the new function starts its own.
+    assert saved.confirmations["on"] > 5 and saved.confirmations["handempty"] > 5
+    assert 0 < saved.confirmations["free"] <= 2
+    assert store.load(1).confirmations["on"] == 5
+
+
+def test_a_grounding_function_confirmed_too_rarely_is_written_again(tmp_path, tabletop):
+    # Never confirmed before; the two steps before the discrepancy confirm it twice, too few.
+    seed_store(tmp_path, 0)
+    replies = ["The stored model.\n" + fence("pddl", TABLE_DOMAIN) + "\n" + fence("pddl", T01), CHANGE_ON,
+               grounding_reply(["free", "on"]), "Pick up only free blocks.\n" + fence("pddl", FREE_DOMAIN) + "\n" + fence("pddl", T01)]
+    result, log = run_table(tmp_path, tabletop, replies)
+    assert result.results[0].success, result.results[0].reason
+    (grounding,) = prompts(log, "predicate_grounding")
+    assert "- (free ?x - block)" in grounding and "- (on ?x - block ?y - block): x stands on y, touching it" in grounding
+    assert ModelStore(tmp_path / "store").load().predicate("on").description == "x stands on y, touching it"
+
+
+def test_a_store_without_confirmation_counts_loads(tmp_path):
+    seed_store(tmp_path, 4)
+    meta = tmp_path / "store" / "versions" / "0001" / "meta.json"
+    data = json.loads(meta.read_text())
+    del data["confirmations"]
+    meta.write_text(json.dumps(data))
+    model = ModelStore(tmp_path / "store").load()
+    assert model.confirmations == {} and model.predicate("on").grounding == GROUNDING["on"]

@@ -179,6 +179,10 @@ def test_a_line_task_sees_no_pyramid_action_and_the_store_keeps_it(tmp_path):
     assert "(:action stack_on_two" in saved.domain and "(on-two ?x - block ?a - block ?b - block)" in saved.domain
     assert saved.predicate("on-two").grounding == GROUNDING["on-two"]
     assert "kept from version 1: actions stack_on_two; predicates on-two" in store.versions()[-1].note
+    # Each grounding function the line used was confirmed after each of the plan's actions.
+    steps = len(task.steps)
+    assert saved.confirmations["behind"] == saved.confirmations["alone"] == steps == 6
+    assert "on-two" not in saved.confirmations  # left out, never run, never confirmed
     # ... and it explains the line the Panda built.
     proc = subprocess.run([sys.executable, "-c", "from climb_core.cli import main; main()", "model", "check",
                            str(tmp_path / "store")], capture_output=True, text=True, timeout=120)
