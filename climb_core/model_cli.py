@@ -63,7 +63,7 @@ def show(path: str, version: int | None) -> None:
             click.echo("  parameters:  (none)")
         click.echo(f"  description: {p.description or '(none)'}")
         if p.grounding:
-            click.echo("  grounding:")
+            click.echo(f"  grounding:   confirmed {wm.confirmations.get(p.name, 0)} times in execution")
             for line in p.grounding.rstrip("\n").splitlines():
                 click.echo(f"    {line}")
         else:

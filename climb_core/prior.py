@@ -62,8 +62,15 @@ class _Domain:
         lines = [f"(define {_text(self.name)}"]
         lines += [f"  {_text(s)}" for s in (self.head if head is None else head)]
         lines.append("  (:predicates " + " ".join(_text(known[p]) for p in predicates) + ")")
-        lines += [f"  {_text(a.expr)}" for a in actions]
+        lines += [_action_text(a.expr) for a in actions]
         return "\n".join(lines) + ")\n"
+
+
+def _action_text(expr: SExpr) -> str:
+    """An action, its name on the first line and each ``:key value`` on its own."""
+    head = f"  (:action {expr[1]}"
+    rest = [f"    {expr[i]} {_text(expr[i + 1])}" for i in range(2, len(expr) - 1, 2)]
+    return "\n".join([head, *rest]) + ")"
 
 
 def _text(expr) -> str:

@@ -53,7 +53,7 @@ PYRAMID_MODEL = """
   (:action stack_on_two
     :parameters (?ob - block ?a - block ?b - block)
     :precondition (and (holding ?ob) (clear ?a) (clear ?b))
-    :effect (and (on-two ?ob ?a ?b) (clear ?ob) (handempty) (not (holding ?ob)) (not (clear ?a)) (not (clear ?b))
+    :effect (and (on-two ?ob ?a ?b) (on-two ?ob ?b ?a) (clear ?ob) (handempty) (not (holding ?ob)) (not (clear ?a)) (not (clear ?b))
                  (not (alone ?a)) (not (alone ?b)))))
 """
 
@@ -194,3 +194,29 @@ def test_with_the_whole_prior_the_line_task_sees_the_pyramid_action(tmp_path):
     (prompt,) = [e["request"]["messages"][-1]["content"] for e in log
                  if e["event"] == "llm_called" and e["module"] == "domain_problem_generation"]
     assert "(:action stack_on_two" in prompt and "left out" not in prompt
+
+
+def test_the_offline_prior_demo_runs_as_documented(tmp_path):
+    """``climb-cli compose specs/demo-prior-offline.yaml``: Pyramid 3, then Line NS shown a
+    slice, its verified ``clear`` kept, the union saved, from the spec and its cassette."""
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[3]
+    proc = subprocess.run([sys.executable, "-c", "from climb_core.cli import main; main()", "compose",
+                           "specs/demo-prior-offline.yaml", "--run-dir", str(tmp_path / "run")],
+                          capture_output=True, text=True, cwd=repo, timeout=600)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out[-3000:]
+    assert "2/2 tasks solved" in out and "scripted fixtures" in out
+    assert "model sliced: left out actions place_to_right_of, stack_on_two; predicates right-of, on-two" in out
+    log = [json.loads(line) for line in (tmp_path / "run" / "run.jsonl").read_text().splitlines()]
+    grounding = [e["request"]["messages"][-1]["content"] for e in log
+                 if e["event"] == "llm_called" and e["module"] == "predicate_grounding"]
+    asked = grounding[-1].split("## Write a function for each of these predicates")[-1]
+    assert "(behind ?x - block ?r - block)" in asked and "(clear" not in asked  # clear's function is verified
+    store = ModelStore(tmp_path / "run" / "model")
+    saved = store.load()
+    assert "(:action stack_on_two" in saved.domain and "(:action place_behind" in saved.domain
+    assert saved.predicate("clear").description == "no block rests on x, and x is not in the hand"  # kept with its function
+    assert saved.confirmations["clear"] == 10 and saved.confirmations["on-two"] == 4
+    assert [t.task_id for t in store.traces()] == ["line-ns", "pyramid-3"]
