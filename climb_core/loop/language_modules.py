@@ -36,6 +36,7 @@ from climb_core.llm.session import LLMSession
 from climb_core.pddl.parsing import requirements
 from climb_core.loop.prompt_state import state_json
 from climb_core.llm.replies import ReplyError, find_json, find_pddl, find_plan, python_functions, require_pddl
+from climb_core.store.prior import confirmed
 from climb_core.types import Message, Plan, Predicate, Skill, SkillParameter, TaskObject, WorldModel, skill_key
 
 #: What generated domains may require: what every bundled planner can take.
@@ -298,16 +299,27 @@ def domain_predicates(domain: str) -> tuple[Predicate, ...]:
     return tuple(out)
 
 
-def merge_predicates(domain: str, described: Iterable[Predicate], previous: Iterable[Predicate] = ()) -> tuple[Predicate, ...]:
+def merge_predicates(domain: str, described: Iterable[Predicate], previous: Iterable[Predicate] = (),
+                     verified: Iterable[str] = ()) -> tuple[Predicate, ...]:
     """The domain's own predicates, each with the best description and grounding known:
     from the reply first, then from the previous model (a grounding is kept only while
-    the predicate's arity is unchanged)."""
+    the predicate's arity is unchanged and the reply does not describe it anew).
+
+    :param verified: predicates whose previous grounding function was confirmed in
+        execution (:func:`climb_core.store.prior.confirmed`): kept, with its description, while
+        the predicate's parameter types are unchanged, whatever the reply says of it.
+    """
     by_reply = {p.name: p for p in described}
     by_prev = {p.name: p for p in previous}
+    verified = frozenset(verified)
     out = []
     for p in domain_predicates(domain):
-        desc = by_reply.get(p.name) or by_prev.get(p.name)
         prev = by_prev.get(p.name)
+        if (prev is not None and prev.grounding and p.name in verified
+                and [a.type for a in prev.parameters] == [a.type for a in p.parameters]):
+            out.append(attrs.evolve(p, description=prev.description, grounding=prev.grounding))
+            continue
+        desc = by_reply.get(p.name) or prev
         grounding = prev.grounding if prev is not None and prev.arity == p.arity and not _modified(by_reply.get(p.name), prev) else None
         out.append(attrs.evolve(p, description=desc.description if desc else "", grounding=grounding))
     return tuple(out)
@@ -354,8 +366,14 @@ MAX_FINDINGS_SHOWN = 20
 
 
 def generate_domain_and_problem(session: LLMSession, ctx: ModuleContext, state_description: str,
-                                prior: WorldModel | None = None) -> Generation:
-    """Domain & problem generation: a domain (or the stored one) and this task's problem."""
+                                prior: WorldModel | None = None, left_out: str = "") -> Generation:
+    """Domain & problem generation: a domain (or the stored one) and this task's problem.
+
+    :param prior: the stored model, or the slice of it relevant to the task
+        (:func:`climb_core.store.prior.relevant_slice`).
+    :param left_out: what the slice left out of the stored model, in words (the model
+        is told so that it knows those parts exist; they stay in the store).
+    """
     prior_text = ""
     if prior is not None:
         prior_text = (
@@ -363,6 +381,9 @@ def generate_domain_and_problem(session: LLMSession, ctx: ModuleContext, state_d
             "if it needs nothing more, repeat it unchanged.\n\n```pddl\n" + pddl_text(prior.domain) + "\n```\n\nWhat its predicates mean:\n"
             + predicates_text(prior.predicates, typed=False, described_only=True)
         )
+        if left_out:
+            prior_text += ("\n\nShown here is the part this task needs; left out (kept for other tasks): "
+                           + left_out + ". Write one back only if this task needs it.")
     prompt = render_message("domain_problem_generation", domain_description=ctx.domain_description,
                             skills=skills_text(ctx.skills), prior=prior_text, task=ctx.task_text,
                             objects=objects_text(ctx.objects), state=state_description, requirements=" ".join(ctx.requirements))
@@ -378,7 +399,8 @@ def generate_domain_and_problem(session: LLMSession, ctx: ModuleContext, state_d
         problem = require_pddl(reply, "problem")
         _check_generation(ctx, domain, problem)
         described = parse_predicates(reply)
-        return Generation(domain, problem, merge_predicates(domain, described, prior.predicates if prior else ()))
+        return Generation(domain, problem, merge_predicates(domain, described, prior.predicates if prior else (),
+                                                            confirmed(prior) if prior else ()))
 
     return session.ask("domain_problem_generation", [prompt], parse,
                        "the domain and the problem in two ```pddl blocks and the predicates in a ```json block")
