@@ -184,7 +184,7 @@ def test_a_line_task_sees_no_pyramid_action_and_the_store_keeps_it(tmp_path):
     assert saved.confirmations["behind"] == saved.confirmations["alone"] == steps == 6
     assert "on-two" not in saved.confirmations  # left out, never run, never confirmed
     # ... and it explains the line the Panda built.
-    proc = subprocess.run([sys.executable, "-c", "from climb_core.cli import main; main()", "model", "check",
+    proc = subprocess.run([sys.executable, "-c", "from climb_core.cli.main import main; main()", "model", "check",
                            str(tmp_path / "store")], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0 and "1 of 1 traces explained" in proc.stdout, proc.stdout + proc.stderr
 
@@ -202,7 +202,7 @@ def test_the_offline_prior_demo_runs_as_documented(tmp_path):
     from pathlib import Path
 
     repo = Path(__file__).resolve().parents[3]
-    proc = subprocess.run([sys.executable, "-c", "from climb_core.cli import main; main()", "compose",
+    proc = subprocess.run([sys.executable, "-c", "from climb_core.cli.main import main; main()", "compose",
                            "specs/demo-prior-offline.yaml", "--run-dir", str(tmp_path / "run")],
                           capture_output=True, text=True, cwd=repo, timeout=600)
     out = proc.stdout + proc.stderr
