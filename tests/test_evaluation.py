@@ -68,6 +68,20 @@ def test_success_within_rollouts_and_cumulative_rollouts():
     assert cumulative_rollouts(reps) == [(1, 2.5), (2, 4.0), (3, 8.5)]  # the mean of 2,3,8 and 3,5,9
 
 
+def test_continual_against_no_saving_counts_the_shared_tasks_in_curriculum_order():
+    from climb_core.evaluation.metrics import continual_comparison
+
+    cont = [row("p02", True, 1, index=1), row("p01", True, 2, index=0), row("p01", False, 4, repeat=1, index=0),
+            row("p03", True, 1, index=2)]  # p03: no-saving did not run it
+    alone = [row("p01", True, 3, index=0), row("p02", False, 5, index=1)]
+    c = continual_comparison("s", cont, alone)
+    assert [t for t, _, _ in c.tasks] == ["p01", "p02"]
+    assert c.tasks[0][1].rollouts == 3.0 and c.tasks[0][1].solved == 0.5  # the mean over two repeats
+    assert (c.continual.rollouts, c.alone.rollouts, c.ratio.rollouts) == (4.0, 8.0, 0.5)
+    assert (c.continual.solved, c.alone.solved) == (1.5, 1.0) and c.repeats == 2
+    assert continual_comparison("s", cont, []) is None
+
+
 def test_a_torn_last_line_is_skipped(tmp_path):
     path = tmp_path / "results.jsonl"
     import attrs
@@ -98,6 +112,11 @@ def test_sweep_of_every_method_on_the_demo_then_report(tmp_path):
     assert "| blocksworld | 67% [13, 100] (n=3) | 0% [0, 0] (n=3) | 100% [100, 100] (n=3) | 100% [100, 100] (n=3) |" in report
     for png in ("success_vs_rollouts", "continual"):
         assert Path(paths[png]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # Continual against no saving, per task and in total: 4 rollouts against 6, 5 calls against 9.
+    assert "## Continual against no saving: blocksworld" in report
+    assert "| p02 | 1.00 | 1.00 | 1.00 | " in report
+    assert "| **total** | 3.00 | 4.00 | 5.00 | " in report and "| 3.00 | 6.00 | 9.00 | " in report
+    assert "Continual / no saving: rollouts **0.67**, model calls 0.56" in report
     table = Path(paths["table"]).read_text().splitlines()
     assert table[0].startswith("method,suite,n,successes,rate")
     assert any(line.startswith("llm-plan,blocksworld,3,2,0.6667") for line in table)

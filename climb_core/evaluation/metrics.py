@@ -170,3 +170,62 @@ def predicate_entries(store_versions: Sequence[tuple[str, Sequence[str]]]) -> li
                 seen.add(name)
                 out.append((task, name))
     return out
+
+
+@attrs.frozen
+class TaskSpend:
+    """One task under one method, averaged over its repeats."""
+
+    solved: float  #: the share of repeats that solved it
+    rollouts: float
+    llm_calls: float
+    tokens: float  #: prompt and completion
+
+
+@attrs.frozen
+class ContinualComparison:
+    """Continual learning against no saving on one suite: per task, and in total.
+
+    ``ratio`` divides the continual totals by the no-saving ones (rollouts, calls,
+    tokens): the paper's saving is ``1 - ratio.rollouts``. Only the tasks both methods
+    ran are counted."""
+
+    suite: str
+    tasks: tuple[tuple[str, TaskSpend, TaskSpend], ...]  #: (task, continual, no saving), in curriculum order
+    continual: TaskSpend  #: totals over the tasks (solved: tasks solved, averaged over repeats)
+    alone: TaskSpend
+    ratio: TaskSpend  #: continual / no saving; nan where no saving spent nothing
+    repeats: int = 1  #: the continual cell's repeats (each a pass over the curriculum from an empty store)
+
+
+def _spend(rows: Sequence) -> TaskSpend:
+    return TaskSpend(statistics.fmean(1.0 if r.success else 0.0 for r in rows), statistics.fmean(r.rollouts for r in rows),
+                     statistics.fmean(r.llm_calls for r in rows),
+                     statistics.fmean(r.prompt_tokens + r.completion_tokens for r in rows))
+
+
+def continual_comparison(suite: str, continual: Sequence, alone: Sequence) -> ContinualComparison | None:
+    """The comparison of a continual cell's rows with a no-saving cell's on ``suite``;
+    ``None`` when they share no task."""
+    def by_task(rows):
+        out: dict[str, list] = {}
+        for r in rows:
+            out.setdefault(r.task, []).append(r)
+        return out
+
+    cont, base = by_task(continual), by_task(alone)
+    shared = sorted(set(cont) & set(base), key=lambda t: (min(r.index for r in cont[t]), t))
+    if not shared:
+        return None
+    tasks = tuple((t, _spend(cont[t]), _spend(base[t])) for t in shared)
+
+    def total(i: int) -> TaskSpend:
+        spends = [row[i] for row in tasks]
+        return TaskSpend(sum(s.solved for s in spends), sum(s.rollouts for s in spends),
+                         sum(s.llm_calls for s in spends), sum(s.tokens for s in spends))
+
+    c, a = total(1), total(2)
+    div = (lambda x, y: x / y if y else math.nan)
+    ratio = TaskSpend(div(c.solved, a.solved), div(c.rollouts, a.rollouts), div(c.llm_calls, a.llm_calls), div(c.tokens, a.tokens))
+    repeats = max(len({r.repeat for r in continual}), 1)
+    return ContinualComparison(suite, tasks, c, a, ratio, repeats)

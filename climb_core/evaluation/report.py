@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 from pathlib import Path
 
 import attrs
@@ -15,7 +16,15 @@ import attrs
 from climb_core.errors import ClimbError
 from climb_core.evaluation.sweep import read_rows
 from climb_core.evaluation.fingerprint import label_setups
-from climb_core.evaluation.metrics import cell_metrics, cumulative_rollouts, group, success_within, task_cost
+from climb_core.evaluation.metrics import (
+    ContinualComparison,
+    cell_metrics,
+    continual_comparison,
+    cumulative_rollouts,
+    group,
+    success_within,
+    task_cost,
+)
 
 SCRIPTED_NOTE = ("Every model reply behind these numbers was a scripted fixture written by hand, not a "
                  "language model's output: they show the harness, not a model's ability.")
@@ -45,7 +54,8 @@ def write_report(directory: str, with_cost: bool = True) -> dict[str, str]:
         return _grounding_only(d, grounding)
     # Results of one suite under several setups (added with --alongside) are kept apart.
     rows, setup_notes = label_setups(rows, d)
-    cells = {k: cell_metrics(k[0], k[1], v, with_cost) for k, v in group(rows).items()}
+    by_cell = group(rows)
+    cells = {k: cell_metrics(k[0], k[1], v, with_cost) for k, v in by_cell.items()}
     methods = _order({m for m, _ in cells}, list(_variants()))
     suites = _order({s for _, s in cells}, [])
     scripted = any(c.scripted for c in cells.values())
@@ -101,6 +111,11 @@ def write_report(directory: str, with_cost: bool = True) -> dict[str, str]:
         md.write(f"| {m} | {s} | {t.tokens:,.0f} | {usd(t.cost_usd)} | {t.model_s:.2f} | {num(t.solved_tokens, ',.0f')} | "
                  f"{usd(t.solved_cost_usd, True)} | {num(t.solved_model_s, '.2f')} |\n")
 
+    comparisons = [c for c in (continual_comparison(s, by_cell.get(("climb-continual", s), ()),
+                                                    by_cell.get(("climb-few-shot", s), ())) for s in suites) if c]
+    for comp in comparisons:
+        md.write(_comparison_section(comp))
+
     table = io.StringIO()
     writer = csv.writer(table)
     writer.writerow(["method", "suite", "n", "successes", "rate", "normal_low", "normal_high", "wilson_low", "wilson_high",
@@ -143,6 +158,30 @@ def _grounding_only(d: Path, rows) -> dict[str, str]:
     (d / "report.md").write_text(md + section)
     paths["report"] = str(d / "report.md")
     return paths
+
+
+def _comparison_section(c: ContinualComparison) -> str:
+    """The paper's continual-learning comparison as Markdown: per task, the totals and their ratio."""
+    def row(s):
+        return f"{s.solved:.2f} | {s.rollouts:.2f} | {s.llm_calls:.2f} | {s.tokens:,.0f}"
+
+    def ratio(v):
+        return "n/a" if math.isnan(v) else f"{v:.2f}"
+
+    out = io.StringIO()
+    out.write(f"\n## Continual against no saving: {c.suite}\n\n"
+              f"Per task: solved (share of repeats), rollouts, model calls and tokens, averaged over "
+              f"{c.repeats} repeat(s); continual keeps the world model from task to task, no saving "
+              "(climb-few-shot) starts each task from nothing.\n\n"
+              "| task | continual solved | rollouts | calls | tokens | no saving solved | rollouts | calls | tokens |\n"
+              "|---|---|---|---|---|---|---|---|---|\n")
+    for task, cont, alone in c.tasks:
+        out.write(f"| {task} | {row(cont)} | {row(alone)} |\n")
+    out.write(f"| **total** | {row(c.continual)} | {row(c.alone)} |\n\n"
+              f"Continual / no saving: rollouts **{ratio(c.ratio.rollouts)}**, model calls {ratio(c.ratio.llm_calls)}, "
+              f"tokens {ratio(c.ratio.tokens)}; tasks solved {c.continual.solved:.1f} against {c.alone.solved:.1f}. "
+              "The paper's saving is 1 - the rollouts ratio (its target: a ratio of at most 0.6).\n")
+    return out.getvalue()
 
 
 def _plots(d: Path, rows, methods, suites, scripted) -> dict[str, str]:

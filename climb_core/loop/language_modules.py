@@ -377,8 +377,9 @@ def generate_domain_and_problem(session: LLMSession, ctx: ModuleContext, state_d
     prior_text = ""
     if prior is not None:
         prior_text = (
-            "## A world model learned on earlier tasks\nIt worked before: reuse it. Change it only where this task needs more; "
-            "if it needs nothing more, repeat it unchanged.\n\n```pddl\n" + pddl_text(prior.domain) + "\n```\n\nWhat its predicates mean:\n"
+            "## A world model learned on earlier tasks\nIt worked before: reuse it. Change it only where this task needs more "
+            "(then reply with all three blocks). If it needs nothing more, do not repeat it: reply with the problem block "
+            "alone, and this domain and its predicates are used as they are.\n\n```pddl\n" + pddl_text(prior.domain) + "\n```\n\nWhat its predicates mean:\n"
             + predicates_text(prior.predicates, typed=False, described_only=True)
         )
         if left_out:
