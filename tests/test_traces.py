@@ -26,7 +26,7 @@ def fence(lang, body):
     return f"```{lang}\n{body.strip()}\n```"
 
 
-def run(tmp_path, replies, tasks):
+def run(tmp_path, replies, tasks, **climb):
     system = compose({
         "name": "traces",
         "suite": {"backend": "blocksworld", "count": 20},
@@ -35,7 +35,7 @@ def run(tmp_path, replies, tasks):
         "llm": {"backend": "replay", "mode": "scripted", "replies": list(replies)},
         "method": "climb",
         "tasks": list(tasks),
-        "climb": {"store": str(tmp_path / "store"), "continual": True, "max_rollouts": 1},
+        "climb": {"store": str(tmp_path / "store"), "continual": True, "max_rollouts": 1, **climb},
     })
     try:
         return system.run(run_dir=str(tmp_path / "run"))
@@ -71,9 +71,14 @@ def test_solved_tasks_leave_traces_that_the_model_explains(tmp_path):
     assert proc.returncode == 0 and "1 of 1 traces explained" in proc.stdout
 
 
+def log_of(tmp_path):
+    return [json.loads(line) for line in (tmp_path / "run" / "run.jsonl").read_text().splitlines()]
+
+
 def test_a_version_that_forgets_an_earlier_task_is_not_saved(tmp_path):
     assert FORGETFUL != FIXED
-    result = run(tmp_path, [generation(FIXED, "p01"), generation(FORGETFUL, "p02")], ["p01", "p02"])
+    result = run(tmp_path, [generation(FIXED, "p01"), generation(FORGETFUL, "p02")], ["p01", "p02"],
+                 repair_contradictions=False)
     # p02 is solved with the forgetful domain, but the store keeps the version that explains p01.
     assert [r.success for r in result.results] == [True, True]
     store = ModelStore(tmp_path / "store")
@@ -107,3 +112,33 @@ def test_a_trace_file_that_does_not_read_is_skipped_and_round_trip(tmp_path):
     (tmp_path / "s" / "traces" / "junk.json").write_text("{not json")
     (back,) = store.traces()
     assert back.task_id == "t/1" and back.actions == trace.actions and back.states[0]["b1"]["position"] == [0.1, 0.2]
+
+
+def repair(domain, task):
+    return "Unstacking does not need the lower block on the table.\n" + fence("pddl", domain) + "\n" + fence("pddl", PROBLEMS[task])
+
+
+def test_a_version_that_forgets_an_earlier_task_is_repaired_to_explain_it(tmp_path):
+    result = run(tmp_path, [generation(FIXED, "p01"), generation(FORGETFUL, "p02"), repair(FIXED, "p02")], ["p01", "p02"])
+    first, second = result.results
+    assert first.success and second.success and second.rollouts == 1 and second.llm_calls == 2  # no new rollout
+    log = log_of(tmp_path)
+    (asked,) = [e["request"]["messages"][-1]["content"] for e in log
+                if e["event"] == "llm_called" and e["module"] == "plan_repair"]
+    assert "contradicts what earlier tasks showed" in asked and "p01: contradicted at step 1" in asked
+    assert "(ontable ?underob)" in asked  # the forgetful domain is what is repaired
+    store = ModelStore(tmp_path / "store")
+    assert [v.task for v in store.versions()] == ["p01", "p02"] and store.load().domain.strip() == FIXED.strip()
+    assert "repaired to explain the earlier tasks' traces" in store.versions()[-1].note
+    assert sorted(t.task_id for t in store.traces()) == ["p01", "p02"]
+    assert not [e for e in log if e["event"] == "model_updated" and e["reason"].startswith("not saved")]
+
+
+def test_a_repair_that_still_contradicts_an_earlier_task_is_not_saved(tmp_path):
+    result = run(tmp_path, [generation(FIXED, "p01"), generation(FORGETFUL, "p02"), repair(FORGETFUL, "p02")],
+                 ["p01", "p02"])
+    assert [r.success for r in result.results] == [True, True]  # the solved task stays solved
+    store = ModelStore(tmp_path / "store")
+    assert [v.task for v in store.versions()] == ["p01"] and [t.task_id for t in store.traces()] == ["p01"]
+    (refused,) = [e for e in log_of(tmp_path) if e["event"] == "model_updated" and e["reason"].startswith("not saved")]
+    assert "p01: contradicted at step 1" in refused["reason"]

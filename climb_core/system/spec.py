@@ -80,6 +80,10 @@ class ClimbSettings:
     #: the task, :func:`climb_core.store.prior.relevant_slice`; the store keeps the union) or
     #: "whole" (all of it).
     prior: str = "slice"
+    #: A model that solved the task but contradicts an earlier task's trace goes back to
+    #: the language model once (plan repair, no rollout) to explain both; False: it is
+    #: not saved, as when the repair does not explain them either.
+    repair_contradictions: bool = True
 
 
 @attrs.frozen
