@@ -17,11 +17,15 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 from climb_core import compose
 from climb_core.loop.language_modules import domain_predicates
 from climb_core.store.model_store import ModelStore
 from climb_core.types import WorldModel
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[3] / "specs" / "fixtures"))
+from build_prior_cassette import GROUNDING as DEMO_GROUNDING  # noqa: E402  the demo's hand-written functions
 
 PYRAMID_MODEL = """
 (define (domain tabletop)
@@ -61,64 +65,8 @@ PYRAMID_MODEL = """
 LINE_MODEL = (PYRAMID_MODEL.replace(" (on-two ?x - block ?a - block ?b - block)", "")
               .split("  (:action stack_on_two")[0].rstrip() + ")\n")
 
-GROUNDING = {
-    "on": '''def on(state, x, y):
-    import math
-    if x == y or state["gripper"]["holding"] in (x, y):
-        return False
-    px, py = state[x]["position"], state[y]["position"]
-    return math.hypot(px[0] - py[0], px[1] - py[1]) < 0.015 and abs(px[2] - py[2] - 0.05) < 0.01
-''',
-    "ontable": '''def ontable(state, x):
-    return state["gripper"]["holding"] != x and abs(state[x]["position"][2] - 0.025) < 0.01
-''',
-    "clear": '''def clear(state, x):
-    import math
-    if state["gripper"]["holding"] == x:
-        return False
-    px = state[x]["position"]
-    for name, obj in state.items():
-        if name == x or not isinstance(obj, dict) or "position" not in obj or state["gripper"]["holding"] == name:
-            continue
-        p = obj["position"]
-        if 0.04 <= p[2] - px[2] <= 0.06 and math.hypot(p[0] - px[0], p[1] - px[1]) < 0.045:
-            return False
-    return True
-''',
-    "holding": '''def holding(state, x):
-    return state["gripper"]["holding"] == x
-''',
-    "handempty": '''def handempty(state):
-    return state["gripper"]["holding"] is None
-''',
-    "behind": '''def behind(state, x, r):
-    if x == r or state["gripper"]["holding"] in (x, r):
-        return False
-    px, pr = state[x]["position"], state[r]["position"]
-    return abs(px[0] - pr[0] - 0.07) < 0.015 and abs(px[1] - pr[1]) < 0.015 and abs(px[2] - pr[2]) < 0.01
-''',
-    "alone": '''def alone(state, x):
-    import math
-    held = state["gripper"]["holding"]
-    if held == x or abs(state[x]["position"][2] - 0.025) > 0.01:
-        return False
-    px = state[x]["position"]
-    for name, obj in state.items():
-        if name in (x, held) or not isinstance(obj, dict) or "position" not in obj:
-            continue
-        if math.hypot(obj["position"][0] - px[0], obj["position"][1] - px[1]) < 0.09:
-            return False
-    return True
-''',
-    "on-two": '''def on_two(state, x, a, b):
-    import math
-    if len({x, a, b}) < 3 or state["gripper"]["holding"] in (x, a, b):
-        return False
-    px, pa, pb = state[x]["position"], state[a]["position"], state[b]["position"]
-    mx, my = (pa[0] + pb[0]) / 2, (pa[1] + pb[1]) / 2
-    return math.hypot(px[0] - mx, px[1] - my) < 0.015 and abs(px[2] - max(pa[2], pb[2]) - 0.05) < 0.01
-''',
-}
+#: The grounding functions, as the offline prior demo's scripted replies write them.
+GROUNDING = {name: DEMO_GROUNDING[name] for name in ("on", "ontable", "clear", "holding", "handempty", "behind", "alone", "on-two")}
 
 PROBLEM = """
 (define (problem line-ns) (:domain tabletop)
@@ -199,8 +147,6 @@ def test_with_the_whole_prior_the_line_task_sees_the_pyramid_action(tmp_path):
 def test_the_offline_prior_demo_runs_as_documented(tmp_path):
     """``climb-cli compose specs/demo-prior-offline.yaml``: Pyramid 3, then Line NS shown a
     slice, its verified ``clear`` kept, the union saved, from the spec and its cassette."""
-    from pathlib import Path
-
     repo = Path(__file__).resolve().parents[3]
     proc = subprocess.run([sys.executable, "-c", "from climb_core.cli.main import main; main()", "compose",
                            "specs/demo-prior-offline.yaml", "--run-dir", str(tmp_path / "run")],
