@@ -211,8 +211,10 @@ def model_updated(run: "RunContext", task: "Task", domain: str, predicates: Any,
     :param reason: why: ``"loaded"`` (from the store), ``"sliced: left out ..."`` (the part of
         the stored model relevant to the task, shown to domain generation), ``"generated"``, ``"reused"`` (the stored
         domain kept unchanged), ``"grounded"`` (grounding functions added), ``"repaired"``,
+        ``"repaired to explain the earlier tasks' traces"`` (after a contradiction of one),
         ``"saved"`` (written to the store), ``"not saved: ..."`` (the model solved the task but
-        contradicts the kept trace of an earlier one, so the stored version stays current).
+        contradicts the kept trace of an earlier one, repaired or not, so the stored version
+        stays current).
     """
 
 
