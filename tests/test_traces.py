@@ -12,7 +12,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import click
+
 from climb_core import compose
+from climb_core.system.observers import ConsoleReporter
 from climb_core.store.model_store import ModelStore
 from climb_core.store.traces import check_trace
 from climb_core.types import GroundAction, Trace
@@ -37,10 +40,12 @@ def run(tmp_path, replies, tasks, **climb):
         "tasks": list(tasks),
         "climb": {"store": str(tmp_path / "store"), "continual": True, "max_rollouts": 1, **climb},
     })
+    console = []
     try:
-        return system.run(run_dir=str(tmp_path / "run"))
+        return system.run(run_dir=str(tmp_path / "run"), reporter=ConsoleReporter(echo=lambda text="", **_: console.append(text)))
     finally:
         system.close()
+        (tmp_path / "console.txt").write_text("\n".join(click.unstyle(line) for line in console))
 
 
 def generation(domain, task):
@@ -132,6 +137,9 @@ def test_a_version_that_forgets_an_earlier_task_is_repaired_to_explain_it(tmp_pa
     assert "repaired to explain the earlier tasks' traces" in store.versions()[-1].note
     assert sorted(t.task_id for t in store.traces()) == ["p01", "p02"]
     assert not [e for e in log if e["event"] == "model_updated" and e["reason"].startswith("not saved")]
+    # The console shows what the repair changed, as after a discrepancy.
+    console = (tmp_path / "console.txt").read_text()
+    assert "model repaired to explain the earlier tasks' traces" in console and "(ontable ?underob)" in console
 
 
 def test_a_repair_that_still_contradicts_an_earlier_task_is_not_saved(tmp_path):

@@ -272,12 +272,13 @@ class ConsoleReporter:
     @hookimpl
     def model_updated(self, run, task, domain, predicates, reason):
         self._say(f"    model {reason} ({len(predicates or ())} predicates)", fg="blue")
-        if reason == "repaired":
+        repaired = reason.startswith("repaired")  # after a discrepancy, or after a contradicted trace
+        if repaired:
             # What the loop invented: the predicates the repair added to the model.
             for p in predicates or ():
                 if getattr(p, "name", None) and p.name not in self._predicates:
                     self._say(f"          new predicate {p.signature()}: {p.description or '(no description)'}", fg="green")
-        if reason == "repaired" and self._domain:
+        if repaired and self._domain:
             for line in domain_changes(self._domain, domain)[:12]:
                 self._say(f"          {line}", fg="green" if line.startswith("+") else "red")
         self._domain = domain
