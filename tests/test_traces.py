@@ -142,10 +142,21 @@ def test_a_version_that_forgets_an_earlier_task_is_repaired_to_explain_it(tmp_pa
     assert "model repaired to explain the earlier tasks' traces" in console and "(ontable ?underob)" in console
 
 
+def test_a_contradiction_the_first_repair_leaves_goes_back_to_the_model_with_what_remains(tmp_path):
+    result = run(tmp_path, [generation(FIXED, "p01"), generation(FORGETFUL, "p02"), repair(FORGETFUL, "p02"),
+                            repair(FIXED, "p02")], ["p01", "p02"])
+    assert result.results[1].success and result.results[1].llm_calls == 3
+    asked = [e["request"]["messages"][-1]["content"] for e in log_of(tmp_path)
+             if e["event"] == "llm_called" and e["module"] == "plan_repair"]
+    assert len(asked) == 2 and all("p01: contradicted at step 1" in a for a in asked)
+    assert [v.task for v in ModelStore(tmp_path / "store").versions()] == ["p01", "p02"]
+
+
 def test_a_repair_that_still_contradicts_an_earlier_task_is_not_saved(tmp_path):
-    result = run(tmp_path, [generation(FIXED, "p01"), generation(FORGETFUL, "p02"), repair(FORGETFUL, "p02")],
-                 ["p01", "p02"])
+    result = run(tmp_path, [generation(FIXED, "p01"), generation(FORGETFUL, "p02"), repair(FORGETFUL, "p02"),
+                            repair(FORGETFUL, "p02")], ["p01", "p02"])
     assert [r.success for r in result.results] == [True, True]  # the solved task stays solved
+    assert result.results[1].llm_calls == 3  # two repairs, then it gives up
     store = ModelStore(tmp_path / "store")
     assert [v.task for v in store.versions()] == ["p01"] and [t.task_id for t in store.traces()] == ["p01"]
     (refused,) = [e for e in log_of(tmp_path) if e["event"] == "model_updated" and e["reason"].startswith("not saved")]

@@ -443,37 +443,45 @@ def _save(ep: _Episode) -> None:
     ep.hook.model_updated(run=ep.run, task=ep.task, domain=saved.domain, predicates=saved.predicates, reason="saved")
 
 
+#: How often a model that contradicts earlier tasks' traces goes back to plan repair,
+#: each time with what it still contradicts.
+CONTRADICTION_REPAIRS = 2
+
+
 def _reconcile(ep: _Episode, model: WorldModel, broken: list, earlier: list) -> tuple[WorldModel | None, list]:
     """The model that solved the task contradicts what earlier tasks showed: ask the
-    language model once (plan repair, no rollout) for a domain that explains those
-    executions too. The repair is kept only if it explains every earlier trace and this
-    task's; otherwise ``(None, what it still contradicts)``. A module that fails or a
-    spent budget keeps nothing, and the solved task stays solved."""
+    language model (plan repair, no rollout) for a domain that explains those executions
+    too, up to :data:`CONTRADICTION_REPAIRS` times, each with what is still contradicted.
+    A repair is kept only if it explains every earlier trace and this task's; otherwise
+    ``(None, what the last repair still contradicts)``. A module that fails or a spent
+    budget keeps nothing, and the solved task stays solved."""
     from climb_core.store.traces import check_traces
 
-    failure = ("this task was solved, but the world model it ended with contradicts what earlier tasks showed when "
-               "it is replayed on their recorded executions:\n" + "\n".join(f"- {v}" for v in broken)
-               + "\nRepair the domain so that it also explains those executions, keeping what this task needed: an "
-               "action the world carried out must be applicable in the model, and what the model predicts after it "
-               "must be what the world showed. Use only the predicates the model has.")
     current = state_text(ep.state) if ep.continuous else (
         "(the world reports no continuous state) The world model predicts: " + (" ".join(sorted(ep.believed)) or "(none)"))
-    try:
-        gen = repair_plan(ep.session, ep.ctx, model, ep.problem, failure, (), current)
-    except (ModuleFailed, BudgetExceeded, LLMError) as exc:
-        if isinstance(exc, (LLMConfigurationError, LLMConnectionError)):
-            raise
-        return None, []
-    candidate = WorldModel(gen.domain, gen.predicates)
-    if ep.continuous and any(not p.grounding for p in candidate.predicates):
-        return None, []  # it needs predicates nobody has grounded: not checkable against the traces
     traces = [*earlier, *([ep.trace] if ep.trace is not None else [])]
-    still = [v for v in check_traces(candidate, traces, ep.system.sandbox() if ep.continuous else None) if not v.ok]
-    if still:
-        return None, still
-    ep.hook.model_updated(run=ep.run, task=ep.task, domain=candidate.domain, predicates=candidate.predicates,
-                          reason="repaired to explain the earlier tasks' traces")
-    return candidate, []
+    sandbox = ep.system.sandbox() if ep.continuous else None
+    for _ in range(CONTRADICTION_REPAIRS):
+        failure = ("this task was solved, but the world model it ended with contradicts what earlier tasks showed when "
+                   "it is replayed on their recorded executions:\n" + "\n".join(f"- {v}" for v in broken)
+                   + "\nRepair the domain so that it also explains those executions, keeping what this task needed: an "
+                   "action the world carried out must be applicable in the model, and what the model predicts after it "
+                   "must be what the world showed. Use only the predicates the model has.")
+        try:
+            gen = repair_plan(ep.session, ep.ctx, model, ep.problem, failure, (), current)
+        except (ModuleFailed, BudgetExceeded, LLMError) as exc:
+            if isinstance(exc, (LLMConfigurationError, LLMConnectionError)):
+                raise
+            return None, []
+        model = WorldModel(gen.domain, gen.predicates)
+        if ep.continuous and any(not p.grounding for p in model.predicates):
+            return None, []  # it needs predicates nobody has grounded: not checkable against the traces
+        broken = [v for v in check_traces(model, traces, sandbox) if not v.ok]
+        if not broken:
+            ep.hook.model_updated(run=ep.run, task=ep.task, domain=model.domain, predicates=model.predicates,
+                                  reason="repaired to explain the earlier tasks' traces")
+            return model, []
+    return None, broken
 
 
 # --------------------------------------------------------------------------- repair

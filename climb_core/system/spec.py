@@ -81,8 +81,8 @@ class ClimbSettings:
     #: "whole" (all of it).
     prior: str = "slice"
     #: A model that solved the task but contradicts an earlier task's trace goes back to
-    #: the language model once (plan repair, no rollout) to explain both; False: it is
-    #: not saved, as when the repair does not explain them either.
+    #: the language model (plan repair, no rollout, at most twice) to explain both; False:
+    #: it is not saved, as when the repairs do not explain them either.
     repair_contradictions: bool = True
 
 
