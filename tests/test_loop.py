@@ -23,13 +23,11 @@ from tabletop import GROUNDING, TabletopPlugin  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "specs" / "fixtures"))
 from build_demo_cassette import FLOWS  # noqa: E402  the demo's hand-written replies
+from cassettes import fence  # noqa: E402  a reply's code block, as the builders write it
 
 DEMO = [{"text": text} for text in FLOWS["climb-continual"]]
 FLAWED_REPLY, UPDATE_REPLY, REPAIR_REPLY, REUSE_P02, REUSE_P03 = (d["text"] for d in DEMO)
 
-
-def fence(lang: str, body: str) -> str:
-    return f"```{lang}\n{body.strip()}\n```"
 
 
 def pddl_blocks(text: str) -> list[str]:

@@ -23,10 +23,8 @@ from climb_core.types import GroundAction, Trace
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "specs" / "fixtures"))
 from build_demo_cassette import FIXED, PREDICATES, PROBLEMS  # noqa: E402  the demo's hand-written replies
+from cassettes import fence  # noqa: E402  a reply's code block, as the builders write it
 
-
-def fence(lang, body):
-    return f"```{lang}\n{body.strip()}\n```"
 
 
 def run(tmp_path, replies, tasks, **climb):

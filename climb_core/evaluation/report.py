@@ -30,6 +30,10 @@ SCRIPTED_NOTE = ("Every model reply behind these numbers was a scripted fixture 
                  "language model's output: they show the harness, not a model's ability.")
 
 
+#: The variants the continual-learning comparison and figures set side by side.
+CONTINUAL, NO_SAVING = "climb-continual", "climb-few-shot"
+
+
 def _variants():
     """The registered methods' evaluation variants, in registration order (Table I's columns)."""
     from climb_core.loop.methods import method_variants
@@ -111,8 +115,8 @@ def write_report(directory: str, with_cost: bool = True) -> dict[str, str]:
         md.write(f"| {m} | {s} | {t.tokens:,.0f} | {usd(t.cost_usd)} | {t.model_s:.2f} | {num(t.solved_tokens, ',.0f')} | "
                  f"{usd(t.solved_cost_usd, True)} | {num(t.solved_model_s, '.2f')} |\n")
 
-    comparisons = [c for c in (continual_comparison(s, by_cell.get(("climb-continual", s), ()),
-                                                    by_cell.get(("climb-few-shot", s), ())) for s in suites) if c]
+    comparisons = [c for c in (continual_comparison(s, by_cell.get((CONTINUAL, s), ()), by_cell.get((NO_SAVING, s), ()))
+                               for s in suites) if c]
     for comp in comparisons:
         md.write(_comparison_section(comp))
 
@@ -220,7 +224,7 @@ def _plots(d: Path, rows, methods, suites, scripted) -> dict[str, str]:
         fig.savefig(d / "success_vs_rollouts.png", dpi=110)
         plt.close(fig)
         out["success_vs_rollouts"] = str(d / "success_vs_rollouts.png")
-    pairs = [(s, by.get(("climb-continual", s)), by.get(("climb-few-shot", s))) for s in suites]
+    pairs = [(s, by.get((CONTINUAL, s)), by.get((NO_SAVING, s))) for s in suites]
     pairs = [p for p in pairs if p[1] or p[2]]
     if pairs and any(p[1] for p in pairs):
         fig, axes = plt.subplots(1, len(pairs), figsize=(4.5 * len(pairs), 3.6), squeeze=False)
@@ -273,7 +277,7 @@ def _generalization(d: Path, by, suites, tag: str) -> str | None:
 
     from climb_core.evaluation.metrics import iterations
 
-    cells = [(s, by.get(("climb-continual", s))) for s in suites]
+    cells = [(s, by.get((CONTINUAL, s))) for s in suites]
     cells = [(s, c) for s, c in cells if c]
     if not cells:
         return None

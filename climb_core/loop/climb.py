@@ -457,8 +457,7 @@ def _reconcile(ep: _Episode, model: WorldModel, broken: list, earlier: list) -> 
     budget keeps nothing, and the solved task stays solved."""
     from climb_core.store.traces import check_traces
 
-    current = state_text(ep.state) if ep.continuous else (
-        "(the world reports no continuous state) The world model predicts: " + (" ".join(sorted(ep.believed)) or "(none)"))
+    current = _world_now(ep)
     traces = [*earlier, *([ep.trace] if ep.trace is not None else [])]
     sandbox = ep.system.sandbox() if ep.continuous else None
     for _ in range(CONTRADICTION_REPAIRS):
@@ -487,21 +486,27 @@ def _reconcile(ep: _Episode, model: WorldModel, broken: list, earlier: list) -> 
 # --------------------------------------------------------------------------- repair
 
 
+def _world_now(ep: _Episode) -> str:
+    """The world as plan repair is shown it: the perceived state, or in a logical world
+    what the model predicts after the executed steps."""
+    if ep.continuous:
+        return state_text(ep.state)
+    return ("(the world reports no continuous state) After the executed steps, the world model predicts: "
+            + (" ".join(sorted(ep.believed)) or "(none)"))
+
+
 def _repair(ep: _Episode, failure: str) -> None:
     """Predicate update, grounding of what is new, and plan repair from the world as it is now."""
     believed, before = ep.believed, ep.believed_before
+    current = _world_now(ep)
     if ep.continuous:
-        now = state_text(ep.state)
         before_text = f"The model predicted: {' '.join(sorted(before))}"
-        after_text = now
-        current = now
+        after_text = current
     else:
         before_text = "The model predicted these atoms: " + (" ".join(sorted(before)) or "(none)")
         after_text = (("the failing action changed nothing in the world; " if ep.state_headings == FAILING_STEP_HEADINGS
                        else "") + "the atoms the model predicts after the steps that did execute: "
                       + (" ".join(sorted(believed)) or "(none)"))
-        current = ("(the world reports no continuous state) After the executed steps, the world model predicts: "
-                   + (" ".join(sorted(believed)) or "(none)"))
     new_predicates: tuple[Predicate, ...] = ()
     if ep.last_plan is not None:  # a plan ran (or was rejected): ask what the model missed
         update = update_predicates(ep.session, ep.ctx, ep.model, ep.problem, ep.last_plan, failure, before_text, after_text,

@@ -50,6 +50,7 @@ Z = C.SIZE / 2
 sys.path.insert(0, str(Path(__file__).resolve().parents[3] / "specs" / "fixtures"))
 from build_physics_cassette import BASE_GROUNDING, BASE_PREDICATES  # noqa: E402
 from build_physics_cassette import REPLIES as LIFT_REPLIES  # noqa: E402
+from cassettes import fence  # noqa: E402  a reply's code block, as the builders write it
 
 #: b1 and b2 stand 20 cm apart: a 15 cm gap, three blocks wide.
 BRIDGE = Task(
@@ -86,9 +87,6 @@ class BridgePlugin:
         register(lambda: SceneSuite("bridge", BRIDGE), name="bridge")
         register(lambda: SceneSuite("lift", LIFT), name="lift")
 
-
-def fence(lang: str, body: str) -> str:
-    return f"```{lang}\n{body.strip()}\n```"
 
 
 # --------------------------------------------------------------------------- the scripted model

@@ -26,6 +26,7 @@ from climb_core.types import WorldModel
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[3] / "specs" / "fixtures"))
 from build_prior_cassette import GROUNDING as DEMO_GROUNDING  # noqa: E402  the demo's hand-written functions
+from cassettes import fence  # noqa: E402  a reply's code block, as the builders write it
 
 PYRAMID_MODEL = """
 (define (domain tabletop)
@@ -75,9 +76,6 @@ PROBLEM = """
   (:goal (and (ontable b1) (behind b2 b1) (behind b3 b2) (behind b4 b3))))
 """
 
-
-def fence(lang: str, body: str) -> str:
-    return f"```{lang}\n{body.strip()}\n```"
 
 
 def stored_model() -> WorldModel:
