@@ -461,13 +461,18 @@ class WorldModel:
     grounding functions. ``version`` and ``task`` say which store version and task
     produced it (0 and "" before it is saved). ``confirmations`` counts, per predicate,
     the executed actions after which its grounding function agreed with the model's
-    prediction (since that function was written; kept in the store's version metadata)."""
+    prediction (since that function was written; kept in the store's version metadata).
+    ``mispredicted`` counts, per predicate, the tasks in which the domain's prediction of
+    it was wrong while its grounding function was verified: the function was right, and
+    the domain could not keep the predicate (a retired predicate, see
+    :func:`climb_core.store.prior.relevant_slice`)."""
 
     domain: str
     predicates: tuple[Predicate, ...] = attrs.field(default=(), converter=_tuple)
     version: int = 0
     task: str = ""
     confirmations: Mapping[str, int] = attrs.field(factory=dict, converter=_frozen_mapping, hash=False)
+    mispredicted: Mapping[str, int] = attrs.field(factory=dict, converter=_frozen_mapping, hash=False)
 
     def predicate(self, name: str) -> Predicate | None:
         """The predicate called ``name``, or ``None``."""

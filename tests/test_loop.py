@@ -15,6 +15,7 @@ import attrs
 import pytest
 
 from climb_core.store.model_store import ModelStore
+from climb_core.store.prior import acted_on, retired
 from climb_core.system.compose import compose
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -219,7 +220,7 @@ def grounding_reply(names, broken=None, bad_source=None):
     return "Here are the functions.\n" + fence("python", "\n\n".join(sources))
 
 
-def table_spec(tmp_path, replies, **climb):
+def table_spec(tmp_path, replies, tasks=("t01",), **climb):
     return {
         "name": "tabletop",
         "suite": "tabletop",
@@ -227,14 +228,14 @@ def table_spec(tmp_path, replies, **climb):
         "planner": {"backend": "fast-downward", "timeout_s": 30},
         "llm": {"backend": "replay", "mode": "scripted", "replies": list(replies)},
         "method": "climb",
-        "tasks": ["t01"],
+        "tasks": list(tasks),
         "climb": {"store": str(tmp_path / "store"), "sandbox_timeout_s": 0.5, **climb},
     }
 
 
-def run_table(tmp_path, host, replies, **climb):
-    """Run the tabletop task with scripted ``replies``; its result and the run log."""
-    system = compose(table_spec(tmp_path, replies, **climb), host=host)
+def run_table(tmp_path, host, replies, tasks=("t01",), **climb):
+    """Run the tabletop ``tasks`` with scripted ``replies``; the result and the run log."""
+    system = compose(table_spec(tmp_path, replies, tasks, **climb), host=host)
     try:
         result = system.run(run_dir=str(tmp_path / "run"))
     finally:
@@ -417,16 +418,16 @@ def test_with_learning_from_surprises_off_a_surprise_stops_the_rollout(tmp_path,
 # --------------------------------------------------------------------------- verified grounding
 
 
-def seed_store(tmp_path, confirmations):
-    """A store whose model is the tabletop domain with grounding functions, each
+def seed_store(tmp_path, confirmations, domain=TABLE_DOMAIN, mispredicted=None):
+    """A store whose model is the tabletop ``domain`` with grounding functions, each
     confirmed ``confirmations`` times (a fixture, as if earlier tasks had run)."""
     from climb_core.loop.language_modules import domain_predicates
     from climb_core.types import WorldModel
 
     preds = tuple(attrs.evolve(p, grounding=GROUNDING[p.name], description=f"{p.name}, as grounded before")
-                  for p in domain_predicates(TABLE_DOMAIN))
-    ModelStore(tmp_path / "store").save(WorldModel(TABLE_DOMAIN, preds, confirmations={p.name: confirmations for p in preds}),
-                                        "earlier", note="a fixture")
+                  for p in domain_predicates(domain))
+    ModelStore(tmp_path / "store").save(WorldModel(domain, preds, confirmations={p.name: confirmations for p in preds},
+                                                   mispredicted=mispredicted or {}), "earlier", note="a fixture")
 
 
 #: The update invents (free ?x) and also asks to change on, whose function agreed before.
@@ -455,6 +456,40 @@ def test_a_verified_grounding_function_is_kept_and_only_new_predicates_are_groun
     assert saved.confirmations["on"] > 5 and saved.confirmations["handempty"] > 5
     assert 0 < saved.confirmations["free"] <= 2
     assert store.load(1).confirmations["on"] == 5
+    # The fallen tower: the domain mispredicted on and ontable although their functions
+    # were verified. Once is counted, and is not enough to retire them.
+    assert saved.mispredicted.get("on") == 1 and not store.load(1).mispredicted
+    assert not retired(saved)
+
+
+def test_a_retired_predicate_is_left_out_and_written_back_keeps_its_function(tmp_path, tabletop):
+    # free was mispredicted in two earlier tasks: the slice strikes it from pickup, unstack and stack.
+    seed_store(tmp_path, 5, FREE_DOMAIN, mispredicted={"free": 2})
+    replies = ["Lifting a loaded block drops what is on it: pickup needs free back.\n"
+               + fence("pddl", FREE_DOMAIN) + "\n" + fence("pddl", T01)]
+    result, log = run_table(tmp_path, tabletop, replies)
+    task = result.results[0]
+    assert task.success and task.rollouts == 1 and task.llm_calls == 1, task.reason  # no grounding asked for
+    (generation,) = prompts(log, "domain_problem_generation")
+    shown = generation.split("## A world model learned on earlier tasks")[1].split("```pddl")[1].split("```")[0]
+    assert "free" not in shown and "(ontable ?ob) (handempty)" in shown
+    assert "predicates free (retired: the domain mispredicted them" in generation
+    saved = ModelStore(tmp_path / "store").load()
+    assert saved.predicate("free").grounding == GROUNDING["free"]
+    assert "free" not in saved.mispredicted  # written back, and it held
+
+
+def test_a_retired_predicate_the_task_does_not_write_back_stays_on_the_shelf(tmp_path, tabletop):
+    seed_store(tmp_path, 5, FREE_DOMAIN, mispredicted={"free": 2})
+    # The problem alone: the slice (pickup without free) is used as it is; in t02 every
+    # block stands alone, so pickup never meets a loaded block.
+    t02 = T01.replace("t01", "t02").replace("(on b1 b3) (on b3 b2) (ontable b2) (clear b1)", "(ontable b1)").replace(
+        "(on b2 b3)", "(on b1 b2)")
+    result, log = run_table(tmp_path, tabletop, ["The shown model will do.\n" + fence("pddl", t02)], tasks=("t02",))
+    assert result.results[0].success, result.results[0].reason
+    saved = ModelStore(tmp_path / "store").load()
+    assert saved.predicate("free").grounding == GROUNDING["free"] and saved.mispredicted["free"] == 2
+    assert "(free ?x - block)" in saved.domain and "free" not in acted_on(saved.domain)
 
 
 def test_a_grounding_function_confirmed_too_rarely_is_written_again(tmp_path, tabletop):

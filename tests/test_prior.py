@@ -12,7 +12,7 @@ import pytest
 from climb_core.errors import PDDLError
 from climb_core.loop.language_modules import domain_predicates
 from climb_core.pddl.parsing import check_domain
-from climb_core.store.prior import left_out, merge_into, relevant_slice
+from climb_core.store.prior import acted_on, left_out, merge_into, relevant_slice, retired
 from climb_core.system.spec import ClimbSettings
 from climb_core.types import Task, WorldModel
 from climb_tabletop import reference
@@ -101,3 +101,52 @@ def test_a_union_that_does_not_parse_is_an_error(stored, tasks):
 
 def test_prior_defaults_to_slice():
     assert ClimbSettings().prior == "slice"
+
+
+# --------------------------------------------------------------------------- retired predicates
+
+
+def test_a_mispredicted_predicate_is_struck_from_the_slice_and_said_so(stored, tasks):
+    # The domain mispredicted movable in an earlier task, its grounding verified.
+    worn = attrs.evolve(stored, mispredicted={"movable": 2})
+    assert retired(worn) == {"movable"} and not retired(stored)
+    assert not retired(attrs.evolve(stored, mispredicted={"movable": 1}))  # once is not enough
+    part = relevant_slice(worn, tasks["line-ns"])
+    check_domain(part.domain)
+    assert "movable" not in part.domain and "movable" not in {p.name for p in part.predicates}
+    # pickup keeps its other preconditions; place_behind its other effects.
+    assert "(clear ?ob) (ontable ?ob) (handempty)" in part.domain and "(behind ?ob ?ref) (ontable ?ob)" in part.domain
+    gone = left_out(worn, part)
+    assert gone.retired == ("movable",) and "movable" not in gone.predicates
+    assert "retired" in str(gone) and "movable" in str(gone)
+
+
+def test_a_task_that_names_a_retired_predicate_keeps_it(stored):
+    worn = attrs.evolve(stored, mispredicted={"movable": 2})
+    task = Task("x", "Put b2 behind b1; b1 must stay movable.")
+    part = relevant_slice(worn, task)
+    assert "(movable ?ob)" in part.domain and not left_out(worn, part).retired
+
+
+def test_the_union_keeps_a_retired_predicate_on_the_shelf(stored, tasks):
+    worn = attrs.evolve(stored, mispredicted={"movable": 2})
+    part = relevant_slice(worn, tasks["line-ns"])
+    union = merge_into(worn, part, WorldModel(part.domain, part.predicates))
+    check_domain(union.domain)
+    # Declared with its grounding function, and no action of the union uses it any more:
+    # the left-out place_to_right_of and place_between are struck too.
+    assert next(p for p in union.predicates if p.name == "movable").grounding
+    assert "(movable ?x - block)" in union.domain and "(movable ?ob)" not in union.domain
+    assert "movable" not in acted_on(union.domain) and "on-two" in acted_on(union.domain)
+    assert actions(union.domain) == actions(stored.domain)
+
+
+def test_a_retired_predicate_written_back_is_kept_in_the_union(stored, tasks):
+    worn = attrs.evolve(stored, mispredicted={"movable": 2})
+    part = relevant_slice(worn, tasks["line-ns"])
+    back = part.domain.replace("(:predicates", "(:predicates (movable ?x - block)").replace(
+        "(clear ?ob) (ontable ?ob) (handempty)", "(clear ?ob) (ontable ?ob) (handempty) (movable ?ob)")
+    union = merge_into(worn, part, WorldModel(back))
+    check_domain(union.domain)
+    assert "(movable ?ob)" in union.domain  # the task's pickup, and the left-out actions unchanged
+    assert "(not (movable ?a))" in union.domain

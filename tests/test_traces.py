@@ -159,3 +159,23 @@ def test_a_repair_that_still_contradicts_an_earlier_task_is_not_saved(tmp_path):
     assert [v.task for v in store.versions()] == ["p01"] and [t.task_id for t in store.traces()] == ["p01"]
     (refused,) = [e for e in log_of(tmp_path) if e["event"] == "model_updated" and e["reason"].startswith("not saved")]
     assert "p01: contradicted at step 1" in refused["reason"]
+
+
+def test_a_predicate_no_action_uses_is_on_the_shelf_and_not_compared(tmp_path):
+    import attrs
+
+    from climb_core.store.prior import acted_on, merge_into, relevant_slice
+    from climb_core.types import Task
+
+    assert run(tmp_path, [generation(FIXED, "p01")], ["p01"]).results[0].success
+    store = ModelStore(tmp_path / "store")
+    (trace,) = store.traces()
+    # clear retired (mispredicted twice), and the task's model did not write it back:
+    # the union declares it and no action uses it. The world changed clear in p01, and
+    # the domain says nothing of how it changes, so replay does not hold it to that.
+    whole = attrs.evolve(store.load(), mispredicted={"clear": 2})
+    part = relevant_slice(whole, Task("x", "Stack the blocks."))
+    union = merge_into(whole, part, part)
+    assert "(clear ?" in union.domain and "clear" not in acted_on(union.domain)
+    assert any(a.startswith("(clear") for a in trace.atoms[0])
+    assert check_trace(union, trace).ok

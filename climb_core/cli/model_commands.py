@@ -63,7 +63,9 @@ def show(path: str, version: int | None) -> None:
             click.echo("  parameters:  (none)")
         click.echo(f"  description: {p.description or '(none)'}")
         if p.grounding:
-            click.echo(f"  grounding:   confirmed {wm.confirmations.get(p.name, 0)} times in execution")
+            wrong = wm.mispredicted.get(p.name, 0)
+            click.echo(f"  grounding:   confirmed {wm.confirmations.get(p.name, 0)} times in execution"
+                       + (f"; the domain mispredicted it in {wrong} task{'s' if wrong != 1 else ''}" if wrong else ""))
             for line in p.grounding.rstrip("\n").splitlines():
                 click.echo(f"    {line}")
         else:

@@ -42,7 +42,7 @@ from climb_core.loop.language_modules import (
 from climb_core.loop.language_modules import FAILING_STEP_HEADINGS
 from climb_core.pddl.parsing import Simulation
 from climb_core.pddl.planning import unsupported_requirements
-from climb_core.store.prior import CONFIRMED, LeftOut, left_out, merge_into, relevant_slice
+from climb_core.store.prior import RETIRED, CONFIRMED, LeftOut, left_out, merge_into, relevant_slice
 from climb_core.types import Discrepancy, Observation, Plan, Predicate, RunContext, Task, TaskResult, Trace, WorldModel
 
 
@@ -80,6 +80,10 @@ class _Episode:
     #: disagreed with the model in this task.
     confirmations: dict = attrs.Factory(dict)
     failed: set = attrs.Factory(set)
+    #: Per predicate, the tasks in which the domain mispredicted it (from the store), and
+    #: the predicates it mispredicted in this task while their function was verified.
+    mispredictions: dict = attrs.Factory(dict)
+    mispredicted: set = attrs.Factory(set)
 
     def confirm(self, names, wrong=(), errors=()) -> None:
         """Count an executed step: the grounding functions of ``names`` agreed with the
@@ -87,8 +91,9 @@ class _Episode:
 
         A disagreement is put on the function (it has failed in this task, and its count
         starts again) unless the function is verified (:data:`~climb_core.store.prior.CONFIRMED`
-        confirmations): then the domain is taken to be wrong, and the count stays. An
-        error is always the function's failure."""
+        confirmations): then the domain is taken to be wrong, the count stays, and the
+        predicate is marked mispredicted in this task. An error is always the function's
+        failure."""
         by_name = {p.name: p.grounding for p in self.model.predicates if p.grounding}
         for name in set(names) | set(wrong) | set(errors):
             source = by_name.get(name)
@@ -99,7 +104,9 @@ class _Episode:
             if name in errors or (name in wrong and count < CONFIRMED):
                 self.confirmations[name] = (source, 0)
                 self.failed.add(name)
-            elif name not in wrong:
+            elif name in wrong:
+                self.mispredicted.add(name)
+            else:
                 self.confirmations[name] = (source, count + 1)
 
     def confirmed_counts(self, model: WorldModel) -> dict[str, int]:
@@ -108,6 +115,22 @@ class _Episode:
         for p in model.predicates:
             was, count = self.confirmations.get(p.name, (None, 0))
             if p.grounding and was == p.grounding and count:
+                out[p.name] = count
+        return out
+
+    def mispredicted_counts(self, model: WorldModel) -> dict[str, int]:
+        """``model``'s misprediction counts: one more for each predicate the domain
+        mispredicted in this task. A retired predicate (:data:`~climb_core.store.prior.RETIRED`)
+        that this task's model wrote back and did not mispredict starts again from nothing."""
+        have = {p.name for p in self.model.predicates}
+        out = {}
+        for p in model.predicates:
+            count = self.mispredictions.get(p.name, 0)
+            if p.name in self.mispredicted:
+                count += 1
+            elif p.name in have and count >= RETIRED:
+                count = 0
+            if count:
                 out[p.name] = count
         return out
 
@@ -212,7 +235,7 @@ def _start(system, run: RunContext, task: Task, session: LLMSession) -> _Episode
                                                reason=f"sliced: left out {missing} (kept in the store)")
     continuous = bool(state)
     gen = generate_domain_and_problem(session, ctx, state_text(state if continuous else None), prior=prior,
-                                      left_out=str(missing) if missing else "")
+                                      left_out=str(missing) if missing else "", library=stored if missing else None)
     model = WorldModel(gen.domain, gen.predicates, prior.version if prior and prior.domain == gen.domain else 0,
                        prior.task if prior and prior.domain == gen.domain else "")
     episode = _Episode(system, run, task, session, ctx, model, gen.problem, continuous, state, observation=observation,
@@ -220,6 +243,7 @@ def _start(system, run: RunContext, task: Task, session: LLMSession) -> _Episode
     if stored is not None:  # the counts go on from the store's, for unchanged functions
         episode.confirmations = {p.name: (p.grounding, stored.confirmations.get(p.name, 0))
                                  for p in stored.predicates if p.grounding}
+        episode.mispredictions = dict(stored.mispredicted)
     episode.set_model(model, "reused" if prior is not None and prior.domain == gen.domain else "generated")
     if continuous:
         _ground_missing(episode)
@@ -435,7 +459,7 @@ def _save(ep: _Episode) -> None:
         ep.hook.model_updated(run=ep.run, task=ep.task, domain=model.domain, predicates=model.predicates,
                               reason=f"not saved: it contradicts what earlier tasks showed ({why})")
         return
-    model = attrs.evolve(model, confirmations=ep.confirmed_counts(model))
+    model = attrs.evolve(model, confirmations=ep.confirmed_counts(model), mispredicted=ep.mispredicted_counts(model))
     saved = store.save(model, ep.task.id, note=note)
     if ep.trace is not None:
         store.save_trace(ep.trace)

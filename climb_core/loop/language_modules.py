@@ -366,13 +366,17 @@ MAX_FINDINGS_SHOWN = 20
 
 
 def generate_domain_and_problem(session: LLMSession, ctx: ModuleContext, state_description: str,
-                                prior: WorldModel | None = None, left_out: str = "") -> Generation:
+                                prior: WorldModel | None = None, left_out: str = "",
+                                library: WorldModel | None = None) -> Generation:
     """Domain & problem generation: a domain (or the stored one) and this task's problem.
 
     :param prior: the stored model, or the slice of it relevant to the task
         (:func:`climb_core.store.prior.relevant_slice`).
     :param left_out: what the slice left out of the stored model, in words (the model
         is told so that it knows those parts exist; they stay in the store).
+    :param library: the whole stored model when ``prior`` is a slice of it: a predicate
+        the slice left out that the reply writes back keeps its grounding function from
+        here, as a predicate of the slice would.
     """
     prior_text = ""
     if prior is not None:
@@ -400,8 +404,10 @@ def generate_domain_and_problem(session: LLMSession, ctx: ModuleContext, state_d
         problem = require_pddl(reply, "problem")
         _check_generation(ctx, domain, problem)
         described = parse_predicates(reply)
-        return Generation(domain, problem, merge_predicates(domain, described, prior.predicates if prior else (),
-                                                            confirmed(prior) if prior else ()))
+        known = [*(prior.predicates if prior else ()), *(library.predicates if library else ())]
+        previous = list({p.name: p for p in reversed(known)}.values())  # the slice's first
+        verified = (confirmed(prior) if prior else frozenset()) | (confirmed(library) if library else frozenset())
+        return Generation(domain, problem, merge_predicates(domain, described, previous, verified))
 
     return session.ask("domain_problem_generation", [prompt], parse,
                        "the domain and the problem in two ```pddl blocks and the predicates in a ```json block")

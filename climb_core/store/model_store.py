@@ -11,7 +11,9 @@ Layout of a store directory::
     current.json       {"version": N}: which version is current
     log.jsonl          the run log: one line per save (version, task, note, time)
     versions/0001/     domain.pddl, predicates.json, meta.json (version, task, created, note, parent,
-                       confirmations: how often each predicate's grounding function was confirmed)
+                       confirmations: how often each predicate's grounding function was confirmed,
+                       mispredicted: in how many tasks the domain mispredicted a predicate whose
+                       function was verified)
     versions/0002/ ...
     traces/<task>.json the execution trace of each solved task (:class:`~climb_core.types.Trace`),
                        replayed against every new version (``climb-cli model check``)
@@ -126,6 +128,7 @@ def model_to_json(model: WorldModel) -> dict[str, Any]:
         "domain": model.domain,
         "predicates": [predicate_to_json(p) for p in model.predicates],
         "confirmations": dict(sorted(model.confirmations.items())),
+        "mispredicted": dict(sorted(model.mispredicted.items())),
     }
 
 
@@ -292,7 +295,8 @@ class ModelStore:
             raise StoreError(f"version {version} of {str(self.path)!r} cannot be read: {exc}",
                              hint="the version's files were changed by hand; load another version with version=N") from None
         return WorldModel(domain, predicates, version=version, task=str(meta.get("task") or ""),
-                          confirmations=_confirmations(meta.get("confirmations")))
+                          confirmations=_counts(meta.get("confirmations")),
+                          mispredicted=_counts(meta.get("mispredicted")))
 
     def load(self, version: int | None = None) -> WorldModel:
         """The world model of ``version``, or of the current version if ``None``.
@@ -402,7 +406,8 @@ class ModelStore:
         domain = saved.domain
         predicates_text = json.dumps([predicate_to_json(p) for p in saved.predicates], indent=2) + "\n"
         meta = {"version": version, "task": task, "created": created, "note": note, "parent": parent,
-                "confirmations": {name: int(n) for name, n in sorted(saved.confirmations.items())}}
+                "confirmations": {name: int(n) for name, n in sorted(saved.confirmations.items())},
+                "mispredicted": {name: int(n) for name, n in sorted(saved.mispredicted.items())}}
 
         tmp = self._versions_dir / f"{_TMP_DIR_PREFIX}{os.getpid()}-{uuid.uuid4().hex[:12]}"
         tmp.mkdir()
@@ -508,9 +513,10 @@ class ModelStore:
         return "\n\n".join(parts) + "\n"
 
 
-def _confirmations(raw: Any) -> dict[str, int]:
-    """A version's confirmation counts from its meta.json: ``{}`` for a store written
-    before they were kept, and anything that is not a count is left out."""
+def _counts(raw: Any) -> dict[str, int]:
+    """A version's per-predicate counts (confirmations, mispredictions) from its
+    meta.json: ``{}`` for a store written before they were kept, and anything that is
+    not a count is left out."""
     if not isinstance(raw, dict):
         return {}
     return {str(k): v for k, v in raw.items() if isinstance(v, int) and not isinstance(v, bool) and v >= 0}

@@ -22,11 +22,21 @@ from climb_core.pddl.checks import SExpr, _typed_list, read_sexpr
 from climb_core.errors import PDDLError
 from climb_core.types import Task, WorldModel, skill_key
 
-__all__ = ["CONFIRMED", "LeftOut", "confirmed", "left_out", "merge_into", "relevant_slice"]
+__all__ = ["CONFIRMED", "RETIRED", "LeftOut", "acted_on", "confirmed", "left_out", "merge_into", "relevant_slice", "retired"]
 
 #: How many confirmations make a grounding function verified: it is kept as it is, and
 #: the model is not asked to write it again, while its predicate's parameters stay the same.
 CONFIRMED = 3
+
+#: In how many tasks the domain must have mispredicted a predicate whose grounding
+#: function was verified before the predicate is retired from the slices of tasks that do
+#: not name it. A misprediction that recurs in another task is bookkeeping the domain
+#: cannot keep (a "free spot" beside a block, which a bystander's move changes and which
+#: STRIPS effects of these skills cannot say): a stored model that carries it fails again
+#: where a lean one would not. A single one is often a missing precondition elsewhere
+#: (a tower that fell because the model let the robot lift a loaded block), fixed in
+#: that task, so one is not enough.
+RETIRED = 2
 
 #: The heads of PDDL expressions that are logic, not predicates.
 _CONNECTIVES = frozenset({"and", "or", "not", "imply", "forall", "exists", "when", "="})
@@ -100,6 +110,65 @@ def _mentioned(expr, out: set[str], positive: set[str] | None = None, negated: b
         _mentioned(e, out, positive, negated)
 
 
+def _strip(expr, names: frozenset[str]):
+    """``expr`` without its literals of the predicates ``names`` (an atom, or its ``not``):
+    what an action's precondition or effect says once those predicates are retired."""
+    if not isinstance(expr, SExpr) or not expr or isinstance(expr[0], SExpr):
+        return expr
+    head = str(expr[0]).lower()
+    if head == "not" and len(expr) == 2 and isinstance(expr[1], SExpr) and expr[1] and str(expr[1][0]).lower() in names:
+        return None
+    if head in names:
+        return None
+    if head not in _CONNECTIVES or head in ("=",):
+        return expr
+    out = SExpr([expr[0]])
+    out.line = expr.line
+    for i, e in enumerate(expr[1:], start=1):
+        # forall/exists keep their variable list; when keeps both parts, an empty one as (and)
+        if head in ("forall", "exists") and i == 1:
+            out.append(e)
+            continue
+        kept = _strip(e, names)
+        if kept is None and head in ("when", "imply", "forall", "exists", "not"):
+            kept = SExpr(["and"])
+        if kept is not None:
+            out.append(kept)
+    return out
+
+
+def _without(action: _Action, names: frozenset[str]) -> _Action:
+    """``action`` with the predicates ``names`` struck from its precondition and effect."""
+    if not (action.uses & names):
+        return action
+    expr = SExpr(action.expr[:2])
+    expr.line = action.expr.line
+    for i in range(2, len(action.expr) - 1, 2):
+        key, value = action.expr[i], action.expr[i + 1]
+        if str(key).lower() in (":precondition", ":effect"):
+            value = _strip(value, names)
+            if value is None:
+                value = SExpr(["and"])
+        expr += [key, value]
+    return _Action(action.name, expr, action.pre - names, action.adds - names, action.uses - names)
+
+
+def acted_on(domain: str) -> frozenset[str] | None:
+    """The predicates some action of ``domain`` reads or changes (lower case), or
+    ``None`` when the domain does not read. A predicate outside them is on the shelf
+    (kept in the store for other tasks): the domain says nothing about how it changes."""
+    try:
+        return frozenset().union(*(a.uses for a in _read(domain).actions))
+    except PDDLError:
+        return None
+
+
+def retired(model: WorldModel) -> frozenset[str]:
+    """The predicates of ``model`` the domain mispredicted in at least :data:`RETIRED`
+    tasks while their grounding function was verified (``model.mispredicted``)."""
+    return frozenset(p.name for p in model.predicates if model.mispredicted.get(p.name, 0) >= RETIRED)
+
+
 def _read(domain: str) -> _Domain:
     tree = read_sexpr(domain, "domain")
     if len(tree) < 2 or str(tree[0]).lower() != "define":
@@ -167,6 +236,10 @@ def relevant_slice(model: WorldModel, task: Task) -> WorldModel:
        precondition reads (or a named one) and no kept action adds is kept too, until
        nothing changes.
     4. The predicates kept are the named ones and every one a kept action uses.
+    5. *Retired* predicates (:func:`retired`: the domain mispredicted them although their
+       grounding function was right) that the task does not name are struck from the
+       kept actions' preconditions and effects and left out, so that the task starts from
+       the leaner model; the prompt says so, and the model may write one back.
 
     A domain that does not read, or a slice that would leave nothing out, gives
     ``model`` itself. The slice keeps the model's version and task, and each kept
@@ -193,6 +266,8 @@ def relevant_slice(model: WorldModel, task: Task) -> WorldModel:
             break
         kept |= more
     chosen = [a for a in domain.actions if a.name in kept]
+    struck = frozenset(p for p in retired(model) if p.lower() in domain.predicates and p.lower() not in named)
+    chosen = [_without(a, struck) for a in chosen]
     used = named | set().union(*(a.uses for a in chosen))
     predicates = [p for p in domain.predicates if p in used]
     if len(chosen) == len(domain.actions) and len(predicates) == len(domain.predicates):
@@ -209,13 +284,15 @@ def confirmed(model: WorldModel) -> frozenset[str]:
 
 @attrs.frozen
 class LeftOut:
-    """What a slice left out of the whole model: action and predicate names."""
+    """What a slice left out of the whole model: action and predicate names, and the
+    predicates it retired (struck from the actions it kept, see :func:`relevant_slice`)."""
 
     actions: tuple[str, ...] = ()
     predicates: tuple[str, ...] = ()
+    retired: tuple[str, ...] = ()
 
     def __bool__(self) -> bool:
-        return bool(self.actions or self.predicates)
+        return bool(self.actions or self.predicates or self.retired)
 
     def __str__(self) -> str:
         parts = []
@@ -223,11 +300,15 @@ class LeftOut:
             parts.append("actions " + ", ".join(self.actions))
         if self.predicates:
             parts.append("predicates " + ", ".join(self.predicates))
+        if self.retired:
+            parts.append("predicates " + ", ".join(self.retired) + " (retired: the domain mispredicted them in an earlier "
+                         "task although their grounding was right, so the actions shown no longer use them)")
         return "; ".join(parts) or "nothing"
 
 
 def left_out(whole: WorldModel, part: WorldModel) -> LeftOut:
-    """The actions and predicates of ``whole`` that ``part`` (a slice of it) does not have."""
+    """The actions and predicates of ``whole`` that ``part`` (a slice of it) does not
+    have, the retired predicates (:func:`retired`) apart."""
     if part.domain == whole.domain:
         return LeftOut()
     try:
@@ -235,8 +316,10 @@ def left_out(whole: WorldModel, part: WorldModel) -> LeftOut:
     except PDDLError:
         return LeftOut()
     have = {a.name for a in p.actions}
+    gone = [n for n in w.predicates if n not in p.predicates]
+    off = {n.lower() for n in retired(whole)}
     return LeftOut(tuple(a.name for a in w.actions if a.name not in have),
-                   tuple(n for n in w.predicates if n not in p.predicates))
+                   tuple(n for n in gone if n not in off), tuple(n for n in gone if n in off))
 
 
 def merge_into(whole: WorldModel, part: WorldModel, written: WorldModel) -> WorldModel:
@@ -247,7 +330,10 @@ def merge_into(whole: WorldModel, part: WorldModel, written: WorldModel) -> Worl
     replace or extend the stored ones; the slice's parts it removed stay removed). The
     actions the slice left out come back unchanged, with the predicate declarations,
     grounding functions and types they need, and the left-out predicates too. The
-    result has ``written``'s version and task (the store numbers it when saved).
+    result has ``written``'s version and task (the store numbers it when saved). The
+    retired predicates that ``written`` did not write back are kept as declarations,
+    with their grounding functions, and struck from the left-out actions too, so that
+    the union's actions agree on what the domain keeps track of.
 
     :raises PDDLError: the union is not a domain that parses (say ``written`` changed
         the arity of a predicate a left-out action uses); the caller keeps ``written``.
@@ -259,8 +345,9 @@ def merge_into(whole: WorldModel, part: WorldModel, written: WorldModel) -> Worl
 
     w, n = _read(whole.domain), _read(written.domain)
     have_actions = {a.name for a in n.actions}
-    back = [a for a in w.actions if a.name in missing.actions and a.name not in have_actions]
-    wanted = set(missing.predicates).union(*(a.uses for a in back))
+    off = frozenset(r for r in missing.retired if r not in n.predicates)
+    back = [_without(a, off) for a in w.actions if a.name in missing.actions and a.name not in have_actions]
+    wanted = set(missing.predicates).union(off, *(a.uses for a in back))
     back_predicates = [p for p in w.predicates if p in wanted and p not in n.predicates]
     head = list(n.head)
     old_types = next((s for s in w.head if str(s[0]).lower() == ":types"), None)
