@@ -79,6 +79,7 @@ def test_continual_against_no_saving_counts_the_shared_tasks_in_curriculum_order
     assert c.tasks[0][1].rollouts == 3.0 and c.tasks[0][1].solved == 0.5  # the mean over two repeats
     assert (c.continual.rollouts, c.alone.rollouts, c.ratio.rollouts) == (4.0, 8.0, 0.5)
     assert (c.continual.solved, c.alone.solved) == (1.5, 1.0) and c.repeats == 2
+    assert c.floor == 2 / 8.0  # two tasks, one rollout each at best
     assert continual_comparison("s", cont, []) is None
 
 
@@ -117,6 +118,7 @@ def test_sweep_of_every_method_on_the_demo_then_report(tmp_path):
     assert "| p02 | 1.00 | 1.00 | 1.00 | " in report
     assert "| **total** | 3.00 | 4.00 | 5.00 | " in report and "| 3.00 | 6.00 | 9.00 | " in report
     assert "Continual / no saving: rollouts **0.67**, model calls 0.56" in report
+    assert "the lowest ratio possible is 3/6.0 = 0.50" in report
     table = Path(paths["table"]).read_text().splitlines()
     assert table[0].startswith("method,suite,n,successes,rate")
     assert any(line.startswith("llm-plan,blocksworld,3,2,0.6667") for line in table)

@@ -197,6 +197,12 @@ class ContinualComparison:
     ratio: TaskSpend  #: continual / no saving; nan where no saving spent nothing
     repeats: int = 1  #: the continual cell's repeats (each a pass over the curriculum from an empty store)
 
+    @property
+    def floor(self) -> float:
+        """The lowest rollouts ratio these no-saving figures allow: a task takes at least
+        one rollout, so continual cannot spend fewer than one per task."""
+        return len(self.tasks) / self.alone.rollouts if self.alone.rollouts else math.nan
+
 
 def _spend(rows: Sequence) -> TaskSpend:
     return TaskSpend(statistics.fmean(1.0 if r.success else 0.0 for r in rows), statistics.fmean(r.rollouts for r in rows),

@@ -184,7 +184,9 @@ def _comparison_section(c: ContinualComparison) -> str:
     out.write(f"| **total** | {row(c.continual)} | {row(c.alone)} |\n\n"
               f"Continual / no saving: rollouts **{ratio(c.ratio.rollouts)}**, model calls {ratio(c.ratio.llm_calls)}, "
               f"tokens {ratio(c.ratio.tokens)}; tasks solved {c.continual.solved:.1f} against {c.alone.solved:.1f}. "
-              "The paper's saving is 1 - the rollouts ratio (its target: a ratio of at most 0.6).\n")
+              "The paper's saving is 1 - the rollouts ratio (its target: a ratio of at most 0.6). "
+              f"A task takes at least one rollout, so against these no-saving figures the lowest ratio possible is "
+              f"{len(c.tasks)}/{c.alone.rollouts:.1f} = {ratio(c.floor)}.\n")
     return out.getvalue()
 
 
