@@ -119,7 +119,28 @@ def test_unsolvable_problem_goes_to_plan_repair(tmp_path):
     assert result.results[0].success and result.results[0].rollouts == 2
     repair = prompts(log, "plan_repair")[0]
     assert "found no plan (unsolvable)" in repair
+    assert "- (on b2 b3): no action adds it" in repair  # why, ignoring delete effects
     assert prompts(log, "predicate_update") == []  # nothing ran, so nothing to learn from a state
+
+
+def test_plan_repair_is_told_why_the_problem_is_unsolvable(tmp_path):
+    # The loss seen with capable models: after an out-of-reach failure the model makes
+    # stacking need a precondition the initial state lacks and no action adds.
+    reach = FIXED_DOMAIN.replace("(handempty))", "(handempty)\n    (reachable ?x - block))", 1).replace(
+        ":precondition (and (holding ?ob) (clear ?underob))",
+        ":precondition (and (holding ?ob) (clear ?underob) (reachable ?underob))")
+    assert reach.count("reachable") == 2
+    first = "A model.\n" + fence("pddl", reach) + "\n" + fence("pddl", P01)
+    fixed = "Stacking no longer needs reachable.\n" + fence("pddl", FIXED_DOMAIN) + "\n" + fence("pddl", P01)
+    result, log = run(tmp_path, [first, fixed])
+    assert result.results[0].success and result.results[0].rollouts == 2, result.results[0].reason
+    (repair,) = prompts(log, "plan_repair")
+    said = ("the planner found no plan (unsolvable): the planner proved that no plan reaches the goal from the "
+            "initial state\n"
+            "Why, ignoring delete effects: 1 of 1 goal atom can never hold, even if no action deleted anything:\n"
+            "- (on b2 b3): added only by (stack b2 b3), which needs (reachable b3)\n"
+            "These never hold, since the initial state lacks them and no action adds them: (reachable b3)")
+    assert said in repair
 
 
 def test_a_plan_that_runs_but_misses_the_goal_is_updated_with_the_states_after_the_plan(tmp_path):

@@ -41,9 +41,11 @@ from climb_core.loop.language_modules import (
 )
 from climb_core.loop.language_modules import FAILING_STEP_HEADINGS
 from climb_core.pddl.parsing import Simulation
+from climb_core.pddl.diagnosis import diagnose_unsolvable
 from climb_core.pddl.planning import unsupported_requirements
 from climb_core.store.prior import CONFIRMED, LeftOut, left_out, merge_into, relevant_slice
-from climb_core.types import Discrepancy, Observation, Plan, Predicate, RunContext, Task, TaskResult, Trace, WorldModel
+from climb_core.types import (Discrepancy, Observation, Plan, PlanStatus, Predicate, RunContext, Task, TaskResult, Trace,
+                              WorldModel)
 
 
 @attrs.define
@@ -244,7 +246,14 @@ def _rollout(ep: _Episode, rollout: int) -> str | None:
     system.host.hook.plan_found(run=ep.run, task=ep.task, rollout=rollout, result=result, validation=validation)
     if not result.solved:
         ep.last_plan = None
-        return f"the planner found no plan ({result.status.value}): {result.message}"
+        failure = f"the planner found no plan ({result.status.value}): {result.message}"
+        if result.status is PlanStatus.UNSOLVABLE:
+            # "Unsolvable" alone leaves the model guessing; say which goal atoms can never
+            # hold and what they wait on, so that plan repair fixes the cause.
+            why = diagnose_unsolvable(ep.model.domain, ep.problem)
+            if why is not None:
+                failure += "\n" + why.text()
+        return failure
     if validation is not None and not validation.valid:
         ep.last_plan = result.plan
         return f"the plan is not valid in the world model itself: {validation.reason}"
