@@ -20,6 +20,7 @@ run only in the sandbox.
 
 from __future__ import annotations
 
+import time
 from collections import defaultdict
 from typing import Any, Mapping
 
@@ -250,7 +251,9 @@ def _rollout(ep: _Episode, rollout: int) -> str | None:
         if result.status is PlanStatus.UNSOLVABLE:
             # "Unsolvable" alone leaves the model guessing; say which goal atoms can never
             # hold and what they wait on, so that plan repair fixes the cause.
+            started = time.perf_counter()
             why = diagnose_unsolvable(ep.model.domain, ep.problem)
+            ep.timings["planning"] += time.perf_counter() - started
             if why is not None:
                 failure += "\n" + why.text()
         return failure
