@@ -76,6 +76,15 @@ def test_a_goal_no_action_adds_is_said_so():
     assert diagnose_unsolvable(d, p).text().splitlines()[1] == "- (on b2 b3): no action adds it"
 
 
+def test_an_equality_in_a_precondition_is_decided_when_grounding():
+    # Stacking a block on itself is excluded, so nothing can add (on b1 b1).
+    d = domain(stack_needs="(not (= ?ob ?underob))").replace(":negative-preconditions", ":negative-preconditions :equality")
+    p = problem(2, "(on b1 b1)")
+    proven_unsolvable(d, p)
+    assert diagnose_unsolvable(d, p).text().splitlines()[1] == "- (on b1 b1): no action adds it"
+    assert diagnose_unsolvable(d, problem(2, "(on b1 b2) (on b2 b1)")).all_reachable
+
+
 def test_the_chain_is_followed_to_the_atom_nothing_adds():
     # reachable is added, but only by fetching, which needs a ladder nobody brings.
     fetch = """(:action fetch :parameters (?x - block) :precondition (ladder) :effect (reachable ?x))"""

@@ -315,12 +315,12 @@ def _diagnose(domain: str, problem_text: str, cap: int) -> Diagnosis:
     stuck = init - {atom for g in actions for atom in g.deletes}
     for _ in range(_PASSES):
         reached, applied = _relaxed(actions, init, stuck)
-        deleted = {atom for i in applied for atom in actions[i].deletes}
-        sharper = frozenset(a for a in init if a not in deleted)
+        sharper = init - {atom for i in applied for atom in actions[i].deletes}
         if sharper == stuck:
             break
         stuck = sharper
-    reached, applied = _relaxed(actions, init, stuck)
+    else:  # out of passes: reach from the sharpest set found
+        reached, applied = _relaxed(actions, init, stuck)
 
     adders = defaultdict(list)
     for i, a in enumerate(actions):
