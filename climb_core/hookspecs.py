@@ -210,7 +210,9 @@ def model_updated(run: "RunContext", task: "Task", domain: str, predicates: Any,
     :param predicates: the model's predicates (a sequence of ``climb_core`` predicate values).
     :param reason: why: ``"loaded"`` (from the store), ``"sliced: left out ..."`` (the part of
         the stored model relevant to the task, shown to domain generation), ``"generated"``, ``"reused"`` (the stored
-        domain kept unchanged), ``"grounded"`` (grounding functions added), ``"repaired"``,
+        domain kept unchanged), ``"grounding functions fail on the state and are written again: ..."``
+        (a function the model has fails on the current state), ``"grounded"`` (grounding
+        functions added or written again), ``"repaired"``,
         ``"repaired to explain the earlier tasks' traces"`` (after a contradiction of one),
         ``"saved"`` (written to the store), ``"not saved: ..."`` (the model solved the task but
         contradicts the kept trace of an earlier one, repaired or not, so the stored version

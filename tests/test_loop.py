@@ -504,9 +504,7 @@ def test_a_retired_predicate_the_task_does_not_write_back_stays_on_the_shelf(tmp
     seed_store(tmp_path, 5, FREE_DOMAIN, mispredicted={"free": 2})
     # The problem alone: the slice (pickup without free) is used as it is; in t02 every
     # block stands alone, so pickup never meets a loaded block.
-    t02 = T01.replace("t01", "t02").replace("(on b1 b3) (on b3 b2) (ontable b2) (clear b1)", "(ontable b1)").replace(
-        "(on b2 b3)", "(on b1 b2)")
-    result, log = run_table(tmp_path, tabletop, ["The shown model will do.\n" + fence("pddl", t02)], tasks=("t02",))
+    result, log = run_table(tmp_path, tabletop, ["The shown model will do.\n" + fence("pddl", T02)], tasks=("t02",))
     assert result.results[0].success, result.results[0].reason
     saved = ModelStore(tmp_path / "store").load()
     assert saved.predicate("free").grounding == GROUNDING["free"] and saved.mispredicted["free"] == 2
@@ -523,6 +521,43 @@ def test_a_grounding_function_confirmed_too_rarely_is_written_again(tmp_path, ta
     (grounding,) = prompts(log, "predicate_grounding")
     assert "- (free ?x - block)" in grounding and "- (on ?x - block ?y - block): x stands on y, touching it" in grounding
     assert ModelStore(tmp_path / "store").load().predicate("on").description == "x stands on y, touching it"
+
+
+T02 = T01.replace("t01", "t02").replace("(on b1 b3) (on b3 b2) (ontable b2) (clear b1)", "(ontable b1)").replace(
+    "(on b2 b3)", "(on b1 b2)")
+TABLE_FIXED = FIXED_DOMAIN.replace("(define (domain blocks)", "(define (domain tabletop)")
+
+
+def test_a_stored_grounding_function_that_fails_on_the_state_is_written_again(tmp_path, tabletop):
+    from climb_core.loop.language_modules import domain_predicates
+    from climb_core.types import WorldModel
+
+    broken = "def on(state, x, y):\n    return above(state, x, y)\n"  # calls a function the model does not have
+    preds = tuple(attrs.evolve(p, grounding=broken if p.name == "on" else GROUNDING[p.name]) for p in domain_predicates(TABLE_FIXED))
+    ModelStore(tmp_path / "store").save(WorldModel(TABLE_FIXED, preds, confirmations={p.name: 5 for p in preds}), "earlier")
+    replies = ["The stored model will do.\n" + fence("pddl", T02), grounding_reply(["on"])]
+    result, log = run_table(tmp_path, tabletop, replies, tasks=("t02",))
+    task = result.results[0]
+    assert task.success and task.llm_calls == 2, task.reason
+    (note,) = [e["reason"] for e in log if e["event"] == "model_updated" and e["reason"].startswith("grounding functions fail")]
+    assert "on: runtime error" in note and "above" in note
+    (grounding,) = prompts(log, "predicate_grounding")
+    assert "- (on ?x - block ?y - block)" in grounding
+    assert ModelStore(tmp_path / "store").load().predicate("on").grounding == GROUNDING["on"]
+
+
+def test_a_grounded_predicate_no_action_uses_is_not_compared_in_execution(tmp_path, tabletop):
+    # lifted is declared and grounded but no action reads or changes it: holding b1 lifts
+    # it, which the domain does not predict, and that is no surprise to stop or learn from.
+    domain = TABLE_FIXED.replace("(handempty)", "(handempty) (lifted ?x - block)", 1)
+    assert domain != TABLE_FIXED
+    lifted = "def lifted(state, x):\n    return state[x]['position'][2] > 0.1\n"
+    replies = ["Model.\n" + fence("pddl", domain) + "\n" + fence("pddl", T02),
+               "Here are the functions.\n" + fence("python", "\n\n".join([*(GROUNDING[n] for n in BASE), lifted]))]
+    result, log = run_table(tmp_path, tabletop, replies, tasks=("t02",))
+    task = result.results[0]
+    assert task.success and task.rollouts == 1 and task.llm_calls == 2, task.reason
+    assert not [e for e in log if e["event"] == "discrepancy_found"] and not prompts(log, "predicate_update")
 
 
 def test_a_store_without_confirmation_counts_loads(tmp_path):

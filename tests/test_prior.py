@@ -150,3 +150,18 @@ def test_a_retired_predicate_written_back_is_kept_in_the_union(stored, tasks):
     check_domain(union.domain)
     assert "(movable ?ob)" in union.domain  # the task's pickup, and the left-out actions unchanged
     assert "(not (movable ?a))" in union.domain
+
+
+def test_a_predicate_whose_function_a_kept_function_calls_comes_along(stored, tasks):
+    # movable (pickup reads it) is grounded with behind, which no action the line-ew
+    # slice keeps uses: behind must still be declared, its function there to be called.
+    calls = "def movable(state, x):\n    return not any(behind(state, o, x) for o in state if o != x)\n"
+    model = attrs.evolve(stored, predicates=tuple(attrs.evolve(p, grounding=calls) if p.name == "movable" else p
+                                                  for p in stored.predicates))
+    assert "place_behind" not in actions(relevant_slice(model, tasks["line-ew"]).domain)
+    part = relevant_slice(model, tasks["line-ew"])
+    assert "(behind ?x - block ?r - block)" in part.domain
+    assert next(p for p in part.predicates if p.name == "behind").grounding
+    assert "behind" not in left_out(model, part).predicates
+    # Without the call, behind is left out as before.
+    assert "behind" in left_out(stored, relevant_slice(stored, tasks["line-ew"])).predicates

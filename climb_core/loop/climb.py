@@ -44,7 +44,7 @@ from climb_core.loop.language_modules import FAILING_STEP_HEADINGS
 from climb_core.pddl.parsing import Simulation
 from climb_core.pddl.diagnosis import diagnose_unsolvable
 from climb_core.pddl.planning import unsupported_requirements
-from climb_core.store.prior import CONFIRMED, RETIRED, LeftOut, left_out, merge_into, relevant_slice
+from climb_core.store.prior import CONFIRMED, RETIRED, LeftOut, acted_on, left_out, merge_into, relevant_slice
 from climb_core.types import (Discrepancy, Observation, Plan, PlanStatus, Predicate, RunContext, Task, TaskResult, Trace,
                               WorldModel)
 
@@ -289,8 +289,7 @@ def _rollout(ep: _Episode, rollout: int) -> str | None:
     start_problem, start_state, start_atoms = ep.problem, ep.state, ep.observation.atoms
     expected = Simulation(ep.model.domain, ep.problem)
     grounder = Grounder(system.sandbox()) if ep.continuous else None
-    check = StepCheck(ep, expected, grounder, frozenset(p.name for p in ep.model.predicates if p.grounding), result.plan,
-                      own=Simulation(ep.model.domain, ep.problem))
+    check = StepCheck(ep, expected, grounder, _compared(ep.model), result.plan, own=Simulation(ep.model.domain, ep.problem))
     done = execute_plan(system, ep.run, ep.task, result.plan, rollout, check)
     ep.timings["execution"] += done.execution_s
     ep.timings["perception"] += done.perception_s
@@ -324,6 +323,15 @@ def _rollout(ep: _Episode, rollout: int) -> str | None:
             f"The steps before it executed as planned:\n{executed}")
 
 
+def _compared(model: WorldModel) -> frozenset[str]:
+    """The predicates execution compares with the world: those with a grounding function
+    that some action reads or changes. One no action mentions (declared so that another
+    function can call its function, or kept for other tasks) is on the shelf: the domain
+    predicts nothing of how it changes."""
+    acted = acted_on(model.domain)
+    return frozenset(p.name for p in model.predicates if p.grounding and (acted is None or p.name.lower() in acted))
+
+
 @attrs.define
 class StepCheck:
     """The check after each executed action of a rollout: step the model's simulation
@@ -337,7 +345,8 @@ class StepCheck:
     :param episode: the task's working state (its ``state`` is kept current).
     :param expected: the model's simulation of the plan so far.
     :param grounder: evaluates grounding functions in the sandbox (``None``: a logical world).
-    :param grounded: the predicates that have a grounding function.
+    :param grounded: the predicates compared with the world: those with a grounding
+        function that some action reads or changes (:func:`_compared`).
     :param plan: the plan being executed: a surprise (a fact the model did not predict,
         with nothing it expected missing) stops execution only when the rest of the plan
         no longer applies from what the world shows.
@@ -374,6 +383,7 @@ class StepCheck:
             ep.confirm((), (), errors)
             return Discrepancy(step, action, "grounding functions failed on the perceived state: "
                                + "; ".join(f"{n}: {m}" for n, m in errors.items()))
+        perceived = frozenset(a for a in perceived if atom_predicate(a) in self.grounded)
         wanted = {a for a in expected.atoms() if atom_predicate(a) in self.grounded}
         miss, extra = tuple(sorted(wanted - perceived)), tuple(sorted(perceived - wanted))
         wrong = {atom_predicate(a) for a in (*miss, *extra)}
@@ -587,8 +597,19 @@ def _ground_unverified(ep: _Episode, predicates: tuple[Predicate, ...]) -> tuple
 
 
 def _ground_missing(ep: _Episode) -> None:
-    """Write grounding functions for the model's predicates that have none."""
-    todo = tuple(p for p in ep.model.predicates if not p.grounding)
+    """Write grounding functions for the model's predicates that have none, and again
+    for those whose function fails on the current state (a stored function meeting a
+    state it was not written for, or calling one the task's model no longer has): the
+    task goes on with new functions instead of ending on the old one's error."""
+    failing = {}
+    if any(p.grounding for p in ep.model.predicates):
+        _, failing = Grounder(ep.system.sandbox()).atoms(ep.model.domain, ep.problem, ep.model.predicates, ep.state)
+        if failing:
+            ep.confirm((), (), failing)
+            ep.hook.model_updated(run=ep.run, task=ep.task, domain=ep.model.domain, predicates=ep.model.predicates,
+                                  reason="grounding functions fail on the state and are written again: "
+                                  + "; ".join(f"{n}: {m}" for n, m in sorted(failing.items())))
+    todo = tuple(p for p in ep.model.predicates if not p.grounding or p.name in failing)
     if not todo:
         return
     grounded = {p.name: p.grounding for p in _ground(ep, todo)}

@@ -169,6 +169,20 @@ def retired(model: WorldModel) -> frozenset[str]:
     return frozenset(p.name for p in model.predicates if model.mispredicted.get(p.name, 0) >= RETIRED)
 
 
+def _called(model: WorldModel) -> dict[str, frozenset[str]]:
+    """Per predicate with a grounding function, the predicates whose functions its source
+    calls by name (``movable`` written with ``behind``): they must come along with it."""
+    from climb_core.sandbox.values import function_name
+
+    names = {function_name(p.name): p.name.lower() for p in model.predicates if p.grounding}
+    out = {}
+    for p in model.predicates:
+        if p.grounding:
+            words = set(re.findall(r"\b([A-Za-z_][A-Za-z0-9_]*)\s*\(", p.grounding))
+            out[p.name.lower()] = frozenset(names[w] for w in words if w in names and names[w] != p.name.lower())
+    return out
+
+
 def _read(domain: str) -> _Domain:
     tree = read_sexpr(domain, "domain")
     if len(tree) < 2 or str(tree[0]).lower() != "define":
@@ -235,7 +249,9 @@ def relevant_slice(model: WorldModel, task: Task) -> WorldModel:
     3. Backward closure: a left-out action that adds a predicate a kept action's
        precondition reads (or a named one) and no kept action adds is kept too, until
        nothing changes.
-    4. The predicates kept are the named ones and every one a kept action uses.
+    4. The predicates kept are the named ones and every one a kept action uses, and
+       those whose grounding functions the kept ones' functions call (declared, so that
+       the function is there to be called; no kept action need use them).
     5. *Retired* predicates (:func:`retired`: the domain mispredicted them although their
        grounding function was right) that the task does not name are struck from the
        kept actions' preconditions and effects and left out, so that the task starts from
@@ -269,6 +285,12 @@ def relevant_slice(model: WorldModel, task: Task) -> WorldModel:
     struck = frozenset(p for p in retired(model) if p.lower() in domain.predicates and p.lower() not in named)
     chosen = [_without(a, struck) for a in chosen]
     used = named | set().union(*(a.uses for a in chosen))
+    calls, todo = _called(model), list(used)
+    while todo:  # the functions the kept functions call, and theirs
+        for p in calls.get(todo.pop(), ()):
+            if p not in used and p in domain.predicates:
+                used.add(p)
+                todo.append(p)
     predicates = [p for p in domain.predicates if p in used]
     if len(chosen) == len(domain.actions) and len(predicates) == len(domain.predicates):
         return model
