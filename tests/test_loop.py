@@ -546,18 +546,27 @@ def test_a_stored_grounding_function_that_fails_on_the_state_is_written_again(tm
     assert ModelStore(tmp_path / "store").load().predicate("on").grounding == GROUNDING["on"]
 
 
-def test_a_grounded_predicate_no_action_uses_is_not_compared_in_execution(tmp_path, tabletop):
-    # lifted is declared and grounded but no action reads or changes it: holding b1 lifts
-    # it, which the domain does not predict, and that is no surprise to stop or learn from.
-    domain = TABLE_FIXED.replace("(handempty)", "(handempty) (lifted ?x - block)", 1)
+def test_a_predicate_carried_for_a_function_to_call_is_not_compared_in_execution(tmp_path, tabletop):
+    # above is declared so that on's function can call it; no action reads or changes it.
+    # Stacking b1 on b2 puts b1 above b2, which the domain does not predict, and that is
+    # no surprise to stop or learn from: above is on the shelf.
+    domain = TABLE_FIXED.replace("(handempty)", "(handempty) (above ?x - block ?y - block)", 1)
     assert domain != TABLE_FIXED
-    lifted = "def lifted(state, x):\n    return state[x]['position'][2] > 0.1\n"
+    above = "def above(state, x, y):\n    return state[x]['position'][2] > state[y]['position'][2] + 0.04\n"
+    on = GROUNDING["on"].replace("    return abs(", "    return above(state, x, y) and abs(")
+    functions = [on if n == "on" else GROUNDING[n] for n in BASE]
     replies = ["Model.\n" + fence("pddl", domain) + "\n" + fence("pddl", T02),
-               "Here are the functions.\n" + fence("python", "\n\n".join([*(GROUNDING[n] for n in BASE), lifted]))]
+               "Here are the functions.\n" + fence("python", "\n\n".join([*functions, above]))]
     result, log = run_table(tmp_path, tabletop, replies, tasks=("t02",))
     task = result.results[0]
     assert task.success and task.rollouts == 1 and task.llm_calls == 2, task.reason
     assert not [e for e in log if e["event"] == "discrepancy_found"] and not prompts(log, "predicate_update")
+    # Declared by the model for its own sake, the same predicate is compared: a surprise.
+    result, log = run_table(tmp_path / "own", tabletop, [replies[0], "Here they are.\n" + fence("python", "\n\n".join(
+        [*(GROUNDING[n] for n in BASE), above]))], tasks=("t02",))
+    # learned from after the task: the predicate update asks for a reply the script lacks
+    assert any(e["event"] == "model_updated" and e["reason"].startswith("kept: learning from the surprise failed")
+               and "predicate_update" in e["reason"] for e in log)
 
 
 def test_a_store_without_confirmation_counts_loads(tmp_path):

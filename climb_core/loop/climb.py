@@ -44,7 +44,7 @@ from climb_core.loop.language_modules import FAILING_STEP_HEADINGS
 from climb_core.pddl.parsing import Simulation
 from climb_core.pddl.diagnosis import diagnose_unsolvable
 from climb_core.pddl.planning import unsupported_requirements
-from climb_core.store.prior import CONFIRMED, RETIRED, LeftOut, acted_on, left_out, merge_into, relevant_slice
+from climb_core.store.prior import CONFIRMED, RETIRED, LeftOut, left_out, merge_into, relevant_slice, shelf
 from climb_core.types import (Discrepancy, Observation, Plan, PlanStatus, Predicate, RunContext, Task, TaskResult, Trace,
                               WorldModel)
 
@@ -324,12 +324,10 @@ def _rollout(ep: _Episode, rollout: int) -> str | None:
 
 
 def _compared(model: WorldModel) -> frozenset[str]:
-    """The predicates execution compares with the world: those with a grounding function
-    that some action reads or changes. One no action mentions (declared so that another
-    function can call its function, or kept for other tasks) is on the shelf: the domain
-    predicts nothing of how it changes."""
-    acted = acted_on(model.domain)
-    return frozenset(p.name for p in model.predicates if p.grounding and (acted is None or p.name.lower() in acted))
+    """The predicates execution compares with the world: those with a grounding
+    function, but for the ones on the shelf (:func:`climb_core.store.prior.shelf`: no
+    action mentions them and they are carried only for the library)."""
+    return frozenset(p.name for p in model.predicates if p.grounding) - shelf(model)
 
 
 @attrs.define
@@ -346,7 +344,7 @@ class StepCheck:
     :param expected: the model's simulation of the plan so far.
     :param grounder: evaluates grounding functions in the sandbox (``None``: a logical world).
     :param grounded: the predicates compared with the world: those with a grounding
-        function that some action reads or changes (:func:`_compared`).
+        function, but for the ones on the shelf (:func:`_compared`).
     :param plan: the plan being executed: a surprise (a fact the model did not predict,
         with nothing it expected missing) stops execution only when the rest of the plan
         no longer applies from what the world shows.

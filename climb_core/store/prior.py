@@ -22,7 +22,8 @@ from climb_core.pddl.checks import SExpr, _typed_list, read_sexpr
 from climb_core.errors import PDDLError
 from climb_core.types import Task, WorldModel, skill_key
 
-__all__ = ["CONFIRMED", "RETIRED", "LeftOut", "acted_on", "confirmed", "left_out", "merge_into", "relevant_slice", "retired"]
+__all__ = ["CONFIRMED", "RETIRED", "LeftOut", "acted_on", "confirmed", "left_out", "merge_into", "relevant_slice", "retired",
+           "shelf"]
 
 #: How many confirmations make a grounding function verified: it is kept as it is, and
 #: the model is not asked to write it again, while its predicate's parameters stay the same.
@@ -155,12 +156,28 @@ def _without(action: _Action, names: frozenset[str]) -> _Action:
 
 def acted_on(domain: str) -> frozenset[str] | None:
     """The predicates some action of ``domain`` reads or changes (lower case), or
-    ``None`` when the domain does not read. A predicate outside them is on the shelf
-    (kept in the store for other tasks): the domain says nothing about how it changes."""
+    ``None`` when the domain does not read."""
     try:
         return frozenset().union(*(a.uses for a in _read(domain).actions))
     except PDDLError:
         return None
+
+
+def shelf(model: WorldModel) -> frozenset[str]:
+    """The predicates of ``model`` on the shelf: no action reads or changes them, and
+    they are carried for the library, not as part of the model's dynamics: retired
+    (:func:`retired`), or declared so that another predicate's grounding function can
+    call theirs. The domain predicts nothing of how they change, so neither execution
+    nor trace replay compares them with the world. (A predicate the model declared
+    itself and no action mentions is not on the shelf: the model believes it stays as
+    it is, and a world that changes it has something to teach.)"""
+    acted = acted_on(model.domain)
+    if acted is None:
+        return frozenset()
+    called = set().union(*_called(model).values())
+    off = {n.lower() for n in retired(model)}
+    return frozenset(p.name for p in model.predicates
+                     if p.name.lower() not in acted and (p.name.lower() in called or p.name.lower() in off))
 
 
 def retired(model: WorldModel) -> frozenset[str]:

@@ -20,7 +20,7 @@ import attrs
 from climb_core.errors import ClimbError, PDDLError
 from climb_core.loop.grounding import Grounder, atom_predicate, rebase_init
 from climb_core.pddl.parsing import Simulation
-from climb_core.store.prior import acted_on
+from climb_core.store.prior import shelf
 from climb_core.types import Trace, WorldModel
 
 __all__ = ["TraceVerdict", "check_trace", "check_traces"]
@@ -54,11 +54,9 @@ def check_trace(model: WorldModel, trace: Trace, sandbox=None) -> TraceVerdict:
         # A logical world grounds its atoms itself: the model's predicates it reports.
         reported = {atom_predicate(a) for atoms in trace.atoms for a in atoms}
         names = {p.name for p in model.predicates} & reported
-    # A predicate no action reads or changes is on the store's shelf (retired, or kept
-    # for other tasks' actions): the domain predicts nothing of it, so it is not compared.
-    acted = acted_on(model.domain)
-    if acted is not None:
-        names = {n for n in names if n.lower() in acted}
+    # A predicate on the shelf (retired, or carried for another function to call) has no
+    # prediction in the domain, so it is not compared.
+    names = set(names) - shelf(model)
     if any(trace.states) and not grounded:
         return TraceVerdict(trace.task_id, False, 0, "the trace holds continuous states but the model has no grounding functions")
     if continuous and sandbox is None:
