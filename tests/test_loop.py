@@ -560,13 +560,16 @@ def test_a_predicate_carried_for_a_function_to_call_is_not_compared_in_execution
     result, log = run_table(tmp_path, tabletop, replies, tasks=("t02",))
     task = result.results[0]
     assert task.success and task.rollouts == 1 and task.llm_calls == 2, task.reason
-    assert not [e for e in log if e["event"] == "discrepancy_found"] and not prompts(log, "predicate_update")
+
+    def surprised(log):  # learning from a surprise after the task asks for a reply the script lacks
+        return any(e["event"] == "model_updated" and e["reason"].startswith("kept: learning from the surprise failed")
+                   for e in log)
+
+    assert not [e for e in log if e["event"] == "discrepancy_found"] and not surprised(log)
     # Declared by the model for its own sake, the same predicate is compared: a surprise.
     result, log = run_table(tmp_path / "own", tabletop, [replies[0], "Here they are.\n" + fence("python", "\n\n".join(
         [*(GROUNDING[n] for n in BASE), above]))], tasks=("t02",))
-    # learned from after the task: the predicate update asks for a reply the script lacks
-    assert any(e["event"] == "model_updated" and e["reason"].startswith("kept: learning from the surprise failed")
-               and "predicate_update" in e["reason"] for e in log)
+    assert result.results[0].success and surprised(log)
 
 
 def test_a_store_without_confirmation_counts_loads(tmp_path):
