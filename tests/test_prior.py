@@ -165,3 +165,19 @@ def test_a_predicate_whose_function_a_kept_function_calls_comes_along(stored, ta
     assert "behind" not in left_out(model, part).predicates
     # Without the call, behind is left out as before.
     assert "behind" in left_out(stored, relevant_slice(stored, tasks["line-ew"])).predicates
+
+
+def test_striking_a_retired_predicate_keeps_the_rest_of_each_condition():
+    from climb_core.store.prior import _read, _text, _without
+
+    domain = """(define (domain d) (:requirements :strips :typing :conditional-effects :negative-preconditions)
+      (:types block)
+      (:predicates (free ?x - block) (clear ?x - block) (holding ?x - block))
+      (:action grab :parameters (?x - block)
+        :precondition (and (clear ?x) (not (and (free ?x))) (free ?x))
+        :effect (and (holding ?x) (not (free ?x)) (when (free ?x) (clear ?x)) (when (clear ?x) (free ?x)))))"""
+    (action,) = _read(domain).actions
+    struck = _without(action, frozenset({"free"}))
+    assert _text(struck.expr[5]) == "(and (clear ?x))"
+    assert _text(struck.expr[7]) == "(and (holding ?x) (when (and) (clear ?x)) (when (clear ?x) (and)))"
+    assert struck.uses == {"clear", "holding"}

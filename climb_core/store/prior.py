@@ -131,10 +131,14 @@ def _strip(expr, names: frozenset[str]):
             out.append(e)
             continue
         kept = _strip(e, names)
-        if kept is None and head in ("when", "imply", "forall", "exists", "not"):
+        if kept is None and head == "not":
+            return None  # nothing left to negate: the literal goes, not its truth
+        if kept is None and head in ("when", "imply", "forall", "exists"):
             kept = SExpr(["and"])
         if kept is not None:
             out.append(kept)
+    if head in ("and", "or") and len(expr) > 1 and len(out) == 1:
+        return None  # every part was struck: nothing is left to say
     return out
 
 
