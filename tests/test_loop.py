@@ -322,6 +322,18 @@ def test_continuous_world_discrepancy_invents_and_grounds_a_predicate(tmp_path, 
     finally:
         sandbox.close()
     assert not verdict.ok and verdict.step == 1 and "(ontable b2)" in verdict.message
+    # A version that no longer declares a predicate the stored problem names does not
+    # explain the trace: a contradiction, not an error that would end the solved task.
+    assert "(ontable b3)" in trace.problem
+    renamed = attrs.evolve(stored, domain=stored.domain.replace("ontable", "on-table"),
+                           predicates=tuple(attrs.evolve(q, name="on-table") if q.name == "ontable" else q
+                                            for q in stored.predicates))
+    sandbox = GroundingSandbox()
+    try:
+        verdict = check_trace(renamed, trace, sandbox)
+    finally:
+        sandbox.close()
+    assert not verdict.ok and verdict.step == 0 and "does not fit this domain" in verdict.message
 
 
 def test_grounding_function_that_loops_is_contained_and_regenerated(tmp_path, tabletop):

@@ -305,7 +305,7 @@ def _rollout(ep: _Episode, rollout: int) -> str | None:
             ep.believed = ep.believed_before = check.own.atoms()
             ep.state_headings = ("The state the model predicted after the task", "The state after the task")
             _learn_from_surprises(ep, check.surprises)
-        _save(ep)
+        _save_solved(ep)
         return None
     # What the model believed before the failing step, and believes now: the repair's
     # problem must start from the world as it is after the executed actions.
@@ -445,6 +445,19 @@ def _learn_from_surprises(ep: _Episode, surprises: list) -> None:
 
 def _numbered(plan: Plan) -> str:
     return "\n".join(f"{i + 1}. {a}" for i, a in enumerate(plan.actions))
+
+
+def _save_solved(ep: _Episode) -> None:
+    """:func:`_save`, for a task that is solved whatever saving does: a module or check
+    that fails while the model is reconciled with earlier traces keeps the store as it
+    was and says so, and the task stays solved with its rollouts and steps."""
+    try:
+        _save(ep)
+    except (LLMConfigurationError, LLMConnectionError, EnvironmentFault):
+        raise
+    except ClimbError as exc:
+        ep.hook.model_updated(run=ep.run, task=ep.task, domain=ep.model.domain, predicates=ep.model.predicates,
+                              reason=f"not saved: saving the model failed ({exc.message}); the stored version stays current")
 
 
 def _save(ep: _Episode) -> None:

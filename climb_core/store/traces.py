@@ -95,6 +95,10 @@ def check_trace(model: WorldModel, trace: Trace, sandbox=None) -> TraceVerdict:
                                  + " ".join(sim.unsatisfied_goals()))
     except _Contradiction as c:
         return TraceVerdict(trace.task_id, False, c.step, c.message)
+    except PDDLError as exc:
+        # The stored problem names what the domain no longer declares (grounding reads
+        # it before the simulation does): the version does not explain the trace.
+        return TraceVerdict(trace.task_id, False, 0, f"the task's problem does not fit this domain: {exc.message}")
     return TraceVerdict(trace.task_id, True, None, f"{len(trace.actions)} actions replayed, goal holds")
 
 
