@@ -249,8 +249,7 @@ def _start(system, run: RunContext, task: Task, session: LLMSession) -> _Episode
         episode.mispredictions = dict(stored.mispredicted)
     episode.set_model(model, "reused" if prior is not None and prior.domain == gen.domain else "generated")
     if continuous:
-        _ground_missing(episode)
-        _rebase(episode)
+        _ground_and_rebase(episode)
     return episode
 
 
@@ -575,8 +574,7 @@ def _repair(ep: _Episode, failure: str) -> None:
     ep.problem = gen.problem
     ep.set_model(WorldModel(gen.domain, gen.predicates), "repaired")
     if ep.continuous:
-        _ground_missing(ep)
-        _rebase(ep)
+        _ground_and_rebase(ep)
 
 
 def _ground(ep: _Episode, predicates: tuple[Predicate, ...]) -> tuple[Predicate, ...]:
@@ -607,35 +605,33 @@ def _ground_unverified(ep: _Episode, predicates: tuple[Predicate, ...]) -> tuple
                  for p in predicates)
 
 
-def _ground_missing(ep: _Episode) -> None:
-    """Write grounding functions for the model's predicates that have none, and again
-    for those whose function fails on the current state (a stored function meeting a
-    state it was not written for, or calling one the task's model no longer has): the
-    task goes on with new functions instead of ending on the old one's error."""
-    failing = {}
+def _ground_and_rebase(ep: _Episode) -> None:
+    """Give every predicate of the model a grounding function that runs on the current
+    state, and set the problem's initial state to what they perceive now.
+
+    The functions are evaluated once; only when a predicate has none, or a function
+    fails on the state (a stored one meeting a state it was not written for, or calling
+    one the task's model no longer has), are functions written and evaluated again, so
+    that the task goes on with new functions instead of ending on the old one's error."""
+    grounder = Grounder(ep.system.sandbox())
+    perceived, failing = frozenset(), {}
     if any(p.grounding for p in ep.model.predicates):
-        _, failing = Grounder(ep.system.sandbox()).atoms(ep.model.domain, ep.problem, ep.model.predicates, ep.state)
+        perceived, failing = grounder.atoms(ep.model.domain, ep.problem, ep.model.predicates, ep.state)
         if failing:
             ep.confirm((), (), failing)
             ep.hook.model_updated(run=ep.run, task=ep.task, domain=ep.model.domain, predicates=ep.model.predicates,
                                   reason="grounding functions fail on the state and are written again: "
                                   + "; ".join(f"{n}: {m}" for n, m in sorted(failing.items())))
     todo = tuple(p for p in ep.model.predicates if not p.grounding or p.name in failing)
-    if not todo:
-        return
-    grounded = {p.name: p.grounding for p in _ground(ep, todo)}
-    preds = tuple(attrs.evolve(p, grounding=grounded.get(p.name, p.grounding)) for p in ep.model.predicates)
-    ep.set_model(attrs.evolve(ep.model, predicates=preds), "grounded")
-
-
-def _rebase(ep: _Episode) -> None:
-    """Set the problem's initial state to what the grounding functions perceive now."""
-    grounder = Grounder(ep.system.sandbox())
-    perceived, errors = grounder.atoms(ep.model.domain, ep.problem, ep.model.predicates, ep.state)
-    if errors:
-        raise ModuleFailed("grounding functions failed on the perceived state: " + "; ".join(f"{n}: {m}" for n, m in errors.items()))
-    grounded = [p.name for p in ep.model.predicates if p.grounding]
+    if todo:
+        grounded = {p.name: p.grounding for p in _ground(ep, todo)}
+        preds = tuple(attrs.evolve(p, grounding=grounded.get(p.name, p.grounding)) for p in ep.model.predicates)
+        ep.set_model(attrs.evolve(ep.model, predicates=preds), "grounded")
+        perceived, errors = grounder.atoms(ep.model.domain, ep.problem, ep.model.predicates, ep.state)
+        if errors:
+            raise ModuleFailed("grounding functions failed on the perceived state: "
+                               + "; ".join(f"{n}: {m}" for n, m in errors.items()))
     try:
-        ep.problem = rebase_init(ep.problem, perceived, grounded)
+        ep.problem = rebase_init(ep.problem, perceived, [p.name for p in ep.model.predicates if p.grounding])
     except PDDLError as exc:  # pragma: no cover - the problem passed the checks already
         raise ClimbError(f"could not set the problem's initial state: {exc.message}") from exc

@@ -404,10 +404,10 @@ def generate_domain_and_problem(session: LLMSession, ctx: ModuleContext, state_d
         problem = require_pddl(reply, "problem")
         _check_generation(ctx, domain, problem)
         described = parse_predicates(reply)
-        known = [*(prior.predicates if prior else ()), *(library.predicates if library else ())]
-        previous = list({p.name: p for p in reversed(known)}.values())  # the slice's first
-        verified = (confirmed(prior) if prior else frozenset()) | (confirmed(library) if library else frozenset())
-        return Generation(domain, problem, merge_predicates(domain, described, previous, verified))
+        # The slice's predicates come last, so that they are the ones a name finds.
+        known = [m for m in (library, prior) if m is not None]
+        return Generation(domain, problem, merge_predicates(domain, described, [p for m in known for p in m.predicates],
+                                                            frozenset().union(*(confirmed(m) for m in known))))
 
     return session.ask("domain_problem_generation", [prompt], parse,
                        "the domain and the problem in two ```pddl blocks and the predicates in a ```json block")
